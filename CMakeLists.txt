@@ -1,0 +1,91 @@
+cmake_minimum_required(VERSION 3.20)
+project(timotion VERSION 0.1.0 LANGUAGES C CXX)
+
+# Layout: kernels <- graph <- models <- diffusion <- tools. Each folder is one library
+# target; a folder may only link the ones to its left.
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+option(TIMOTION_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(TIMOTION_BUILD_TESTS "Build the unit tests" ON)
+option(TIMOTION_BUILD_PERF "Build the microbenchmarks" ON)
+option(TIMOTION_WERROR "Treat warnings as errors" OFF)
+
+set(TIMOTION_WARNINGS -Wall -Wextra -Wno-unused-parameter)
+if(TIMOTION_WERROR)
+  list(APPEND TIMOTION_WARNINGS -Werror)
+endif()
+if(TIMOTION_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(OpenMP REQUIRED)
+find_package(xsimd REQUIRED)
+find_package(dnnl REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(UTF8PROC REQUIRED IMPORTED_TARGET libutf8proc)
+
+# ISA-specific translation units: files named *.avx2.cpp / *.avx512.cpp get the flags of their
+# path; everything else is built for baseline x86-64 and picks one at run time (CPUID).
+set(TIMOTION_AVX2_FLAGS -mavx2 -mfma -mf16c)
+set(TIMOTION_AVX512_FLAGS -mavx2 -mfma -mf16c -mavx512f -mavx512bw -mavx512vl -mavx512dq -mavx512bf16)
+
+function(timotion_library name dir)
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*.cpp)
+  add_library(${name} STATIC ${srcs})
+  foreach(src ${srcs})
+    if(src MATCHES "\\.avx512\\.cpp$")
+      set_source_files_properties(${src} PROPERTIES COMPILE_OPTIONS "${TIMOTION_AVX512_FLAGS}")
+    elseif(src MATCHES "\\.avx2\\.cpp$")
+      set_source_files_properties(${src} PROPERTIES COMPILE_OPTIONS "${TIMOTION_AVX2_FLAGS}")
+    endif()
+  endforeach()
+  target_include_directories(${name} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<INSTALL_INTERFACE:include>)
+  target_compile_options(${name} PRIVATE ${TIMOTION_WARNINGS})
+endfunction()
+
+timotion_library(timotion_kernels kernels)
+# xsimd is header-only; its CMake target drags in xtl, which we do not use.
+target_link_libraries(timotion_kernels PUBLIC OpenMP::OpenMP_CXX DNNL::dnnl)
+target_include_directories(timotion_kernels SYSTEM PUBLIC ${xsimd_INCLUDE_DIRS})
+
+timotion_library(timotion_graph graph)
+target_link_libraries(timotion_graph PUBLIC timotion_kernels nlohmann_json::nlohmann_json)
+
+timotion_library(timotion_models models)
+target_link_libraries(timotion_models PUBLIC timotion_graph PRIVATE PkgConfig::UTF8PROC ZLIB::ZLIB)
+
+timotion_library(timotion_diffusion diffusion)
+target_link_libraries(timotion_diffusion PUBLIC timotion_models)
+
+# tools/: the CLI. Its library part (everything but main.cpp) is linked by tests too.
+file(GLOB TIMOTION_CLI_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli/*.cpp)
+add_executable(timotion ${TIMOTION_CLI_SRCS})
+target_compile_definitions(timotion PRIVATE TIMOTION_VERSION="${PROJECT_VERSION}")
+target_link_libraries(timotion PRIVATE timotion_diffusion CLI11::CLI11)
+target_compile_options(timotion PRIVATE ${TIMOTION_WARNINGS})
+
+if(TIMOTION_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(TIMOTION_BUILD_PERF)
+  add_subdirectory(perf)
+endif()

@@ -1,0 +1,25 @@
+// The diffusion schedule of the official code: 1000 training steps, cosine ᾱ, "ddimK"
+// respacing. All in double precision, as the official code computes it.
+#pragma once
+#include <string>
+#include <vector>
+
+namespace tmo::diff {
+
+constexpr int kTrainSteps = 1000;
+
+// ᾱ_i = Π_{j<=i} (1 − β_j), β_i = min(1 − ᾱ((i+1)/1000) / ᾱ(i/1000), 0.999),
+// ᾱ(s) = cos((s + 0.008) / 1.008 · π/2)², i = 0..999.
+std::vector<double> cosine_alphas_cumprod();
+
+// "ddimK": stride = the smallest s >= 1 with len(range(0, 1000, s)) == K; the steps are
+// range(0, 1000, stride). Throws tmo::Error for a K no stride gives.
+std::vector<int> ddim_timesteps(int K);
+
+struct Schedule {
+  std::vector<int> steps;          // original step numbers, ascending (steps[k] for k = 0..K-1)
+  std::vector<double> alpha_bar;   // ᾱ at steps[k]
+};
+Schedule make_ddim_schedule(int K);
+
+}  // namespace tmo::diff

@@ -1,0 +1,195 @@
+#include "graph/npy.h"
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <limits>
+
+#include <unistd.h>
+
+namespace tmo {
+
+int64_t NpyArray::numel() const {
+  int64_t n = 1;
+  for (int64_t d : shape) n *= d;
+  return n;
+}
+
+std::string NpyArray::shape_str() const {
+  std::string s = "(";
+  for (size_t i = 0; i < shape.size(); ++i) {
+    if (i) s += ", ";
+    s += std::to_string(shape[i]);
+  }
+  return s + ")";
+}
+
+std::vector<uint8_t> read_file(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw Error(path + ": cannot open for reading");
+  f.seekg(0, std::ios::end);
+  std::streamoff n = f.tellg();
+  if (n < 0) throw Error(path + ": cannot read (not a regular file?)");
+  f.seekg(0);
+  std::vector<uint8_t> buf(static_cast<size_t>(n));
+  if (n > 0 && !f.read(reinterpret_cast<char*>(buf.data()), n)) throw Error(path + ": read failed");
+  return buf;
+}
+
+void write_file_atomic(const std::string& path, const void* bytes, size_t n) {
+  std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (!f) throw Error(path + ": cannot create (does the folder exist and is it writable?)");
+  bool ok = n == 0 || std::fwrite(bytes, 1, n, f) == n;
+  ok = (std::fclose(f) == 0) && ok;
+  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw Error(path + ": write failed");
+  }
+}
+
+namespace {
+
+// Finds the value text of 'key' in the header dict: "'descr': '<f4'" -> "'<f4'".
+std::string dict_value(const std::string& h, const std::string& key, const std::string& name) {
+  size_t p = h.find("'" + key + "'");
+  if (p == std::string::npos) throw Error(name + ": .npy header has no '" + key + "'");
+  p = h.find(':', p);
+  if (p == std::string::npos) throw Error(name + ": malformed .npy header");
+  ++p;
+  while (p < h.size() && h[p] == ' ') ++p;
+  size_t e = p;
+  if (p < h.size() && h[p] == '(') {
+    e = h.find(')', p);
+    if (e == std::string::npos) throw Error(name + ": malformed .npy shape");
+    return h.substr(p, e - p + 1);
+  }
+  while (e < h.size() && h[e] != ',' && h[e] != '}') ++e;
+  std::string v = h.substr(p, e - p);
+  while (!v.empty() && v.back() == ' ') v.pop_back();
+  return v;
+}
+
+}  // namespace
+
+NpyArray parse_npy(const uint8_t* data, size_t size, const std::string& name) {
+  static const uint8_t magic[6] = {0x93, 'N', 'U', 'M', 'P', 'Y'};
+  if (size < 10 || std::memcmp(data, magic, 6) != 0) throw Error(name + ": not a .npy file");
+  uint8_t major = data[6];
+  size_t hlen, off;
+  if (major == 1) {
+    hlen = data[8] | (size_t(data[9]) << 8);
+    off = 10;
+  } else if (major == 2 || major == 3) {
+    if (size < 12) throw Error(name + ": truncated .npy header");
+    hlen = data[8] | (size_t(data[9]) << 8) | (size_t(data[10]) << 16) | (size_t(data[11]) << 24);
+    off = 12;
+  } else {
+    throw Error(name + ": unsupported .npy version " + std::to_string(major));
+  }
+  if (hlen > size - off) throw Error(name + ": truncated .npy header");
+  std::string h(reinterpret_cast<const char*>(data + off), hlen);
+  off += hlen;
+  std::string descr = dict_value(h, "descr", name);
+  std::string fortran = dict_value(h, "fortran_order", name);
+  std::string shp = dict_value(h, "shape", name);
+  if (fortran != "False") throw Error(name + ": Fortran-ordered .npy arrays are not supported");
+  if (descr.size() < 5 || (descr[0] != '\'' && descr[0] != '"'))
+    throw Error(name + ": malformed .npy dtype " + descr);
+  std::string dt = descr.substr(1, descr.size() - 2);
+  if (dt.size() == 3 && dt[0] == '|') dt[0] = '<';
+  if (dt != "<f4" && dt != "<f8" && dt != "<i4" && dt != "<i8")
+    throw Error(name + ": unsupported .npy dtype " + dt + " (need float32, float64, int32, int64)");
+  NpyArray a;
+  if (shp.size() < 2 || shp.front() != '(' || shp.back() != ')')
+    throw Error(name + ": malformed .npy shape " + shp);
+  std::string inner = shp.substr(1, shp.size() - 2);
+  size_t p = 0;
+  while (p < inner.size()) {
+    while (p < inner.size() && (inner[p] == ' ' || inner[p] == ',')) ++p;
+    if (p >= inner.size()) break;
+    size_t e = p;
+    while (e < inner.size() && inner[e] >= '0' && inner[e] <= '9') ++e;
+    if (e == p || e - p > 12) throw Error(name + ": malformed .npy shape " + shp);
+    a.shape.push_back(std::stoll(inner.substr(p, e - p)));
+    p = e;
+  }
+  if (a.shape.size() > 8) throw Error(name + ": .npy array has too many dimensions");
+  int64_t n = 1;
+  for (int64_t d : a.shape) {
+    if (d != 0 && n > std::numeric_limits<int64_t>::max() / 16 / d)
+      throw Error(name + ": .npy shape too large");
+    n *= d;
+  }
+  size_t esz = (dt == "<f4" || dt == "<i4") ? 4 : 8;
+  if (size_t(n) > (size - off) / esz) throw Error(name + ": truncated .npy data (shape " + a.shape_str() + ")");
+  const uint8_t* src = data + off;
+  if (dt == "<f4") {
+    a.f32.resize(n);
+    std::memcpy(a.f32.data(), src, n * 4);
+  } else if (dt == "<f8") {
+    a.f32.resize(n);
+    for (int64_t i = 0; i < n; ++i) {
+      double v;
+      std::memcpy(&v, src + i * 8, 8);
+      a.f32[i] = static_cast<float>(v);
+    }
+  } else if (dt == "<i4") {
+    a.is_int = true;
+    a.i32.resize(n);
+    std::memcpy(a.i32.data(), src, n * 4);
+  } else {
+    a.is_int = true;
+    a.i32.resize(n);
+    for (int64_t i = 0; i < n; ++i) {
+      int64_t v;
+      std::memcpy(&v, src + i * 8, 8);
+      if (v < INT32_MIN || v > INT32_MAX) throw Error(name + ": int64 value out of int32 range");
+      a.i32[i] = static_cast<int32_t>(v);
+    }
+  }
+  return a;
+}
+
+NpyArray read_npy(const std::string& path) {
+  std::vector<uint8_t> buf = read_file(path);
+  return parse_npy(buf.data(), buf.size(), path);
+}
+
+namespace {
+void write_npy_raw(const std::string& path, const void* data, size_t esz, const char* descr,
+                   const std::vector<int64_t>& shape) {
+  std::string shp = "(";
+  size_t n = 1;
+  for (size_t i = 0; i < shape.size(); ++i) {
+    shp += std::to_string(shape[i]);
+    shp += (shape.size() == 1 || i + 1 < shape.size()) ? "," : "";
+    if (i + 1 < shape.size()) shp += " ";
+    n *= size_t(shape[i]);
+  }
+  shp += ")";
+  std::string h = std::string("{'descr': '") + descr + "', 'fortran_order': False, 'shape': " + shp + ", }";
+  size_t total = 10 + h.size() + 1;
+  size_t pad = (64 - total % 64) % 64;
+  h += std::string(pad, ' ') + "\n";
+  std::vector<uint8_t> out(10 + h.size() + n * esz);
+  const uint8_t magic[8] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0};
+  std::memcpy(out.data(), magic, 8);
+  out[8] = uint8_t(h.size() & 0xff);
+  out[9] = uint8_t(h.size() >> 8);
+  std::memcpy(out.data() + 10, h.data(), h.size());
+  if (n) std::memcpy(out.data() + 10 + h.size(), data, n * esz);
+  write_file_atomic(path, out.data(), out.size());
+}
+}  // namespace
+
+void write_npy(const std::string& path, const float* data, const std::vector<int64_t>& shape) {
+  write_npy_raw(path, data, 4, "<f4", shape);
+}
+void write_npy_i32(const std::string& path, const int32_t* data,
+                   const std::vector<int64_t>& shape) {
+  write_npy_raw(path, data, 4, "<i4", shape);
+}
+
+}  // namespace tmo

@@ -1,0 +1,83 @@
+// Run-time ISA selection (CPUID via GCC's builtins) and bf16/f16 scalar conversions.
+#include <atomic>
+#include <cstring>
+
+#include "kernels/kernels.h"
+
+namespace tmo::k {
+
+namespace {
+Isa detect() {
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+      __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512dq"))
+    return Isa::avx512;
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return Isa::avx2;
+  return Isa::scalar;
+}
+std::atomic<int>& current() {
+  static std::atomic<int> v{static_cast<int>(detect())};
+  return v;
+}
+}  // namespace
+
+Isa best_isa() {
+  static const Isa b = detect();
+  return b;
+}
+Isa isa() { return static_cast<Isa>(current().load(std::memory_order_relaxed)); }
+void set_isa(Isa want) {
+  if (static_cast<int>(want) > static_cast<int>(best_isa())) want = best_isa();
+  current().store(static_cast<int>(want));
+}
+bool cpu_has_bf16() {
+  // GCC 12's __builtin_cpu_supports knows "avx512bf16".
+  static const bool b = best_isa() == Isa::avx512 && __builtin_cpu_supports("avx512bf16");
+  return b;
+}
+const char* isa_name(Isa i) {
+  switch (i) {
+    case Isa::avx512: return "avx512";
+    case Isa::avx2: return "avx2";
+    default: return "scalar";
+  }
+}
+
+uint16_t f32_to_bf16(float x) {
+  uint32_t u;
+  std::memcpy(&u, &x, 4);
+  if ((u & 0x7fffffffu) > 0x7f800000u) return static_cast<uint16_t>((u >> 16) | 0x40);  // NaN
+  u += 0x7fffu + ((u >> 16) & 1u);
+  return static_cast<uint16_t>(u >> 16);
+}
+float bf16_to_f32(uint16_t x) {
+  uint32_t u = uint32_t(x) << 16;
+  float f;
+  std::memcpy(&f, &u, 4);
+  return f;
+}
+float f16_to_f32(uint16_t h) {
+  uint32_t sign = uint32_t(h & 0x8000) << 16, exp = (h >> 10) & 0x1f, man = h & 0x3ff, u;
+  if (exp == 0) {
+    if (man == 0) {
+      u = sign;
+    } else {  // subnormal
+      exp = 127 - 15 + 1;
+      while (!(man & 0x400)) {
+        man <<= 1;
+        --exp;
+      }
+      man &= 0x3ff;
+      u = sign | (exp << 23) | (man << 13);
+    }
+  } else if (exp == 31) {
+    u = sign | 0x7f800000u | (man << 13);
+  } else {
+    u = sign | ((exp - 15 + 127) << 23) | (man << 13);
+  }
+  float f;
+  std::memcpy(&f, &u, 4);
+  return f;
+}
+
+}  // namespace tmo::k

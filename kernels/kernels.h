@@ -1,0 +1,203 @@
+// timotion kernels: the compute library. It knows nothing of models.
+//
+// Conventions (every kernel):
+//   - float32, row-major. A "matrix" is rows x cols with a leading dimension `ld` (elements
+//     between the starts of consecutive rows), so a kernel can read a column slice of a wider
+//     buffer (e.g. the Q, K or V third of a fused QKV projection) without a copy.
+//   - Sequences are (B, N, C): B independent items of N rows each; row n of item b is at
+//     base + (b * N + n) * ld.
+//   - Threads: kernels parallelise with OpenMP over independent rows / items / heads and
+//     use whatever omp_get_max_threads() says; they never allocate per call (scratch comes
+//     from the caller or from thread-local buffers sized once).
+//   - SIMD: AVX-512 or AVX2 code paths are picked at run time from CPUID (see isa()).
+//     set_isa() forces one (tests run both where the machine has them).
+// The math of each op is written above its declaration; tests/support/ref.h has the plain
+// scalar reference each kernel is tested against.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+
+namespace tmo::k {
+
+// ---------------------------------------------------------------- ISA dispatch
+enum class Isa { scalar, avx2, avx512 };
+Isa isa();               // the path in use (default: best the CPU has)
+Isa best_isa();          // best the CPU supports
+void set_isa(Isa isa);   // force a path (clamped to what the CPU supports)
+bool cpu_has_bf16();     // AVX512-BF16 dot products available
+const char* isa_name(Isa isa);
+
+// ---------------------------------------------------------------- bf16 helpers
+// bf16 = upper 16 bits of a float32, round-to-nearest-even on conversion.
+uint16_t f32_to_bf16(float x);
+float bf16_to_f32(uint16_t x);
+float f16_to_f32(uint16_t x);
+
+// ---------------------------------------------------------------- matrix product
+// Y[m, n] = epi( sum_k X[m, k] * W[n, k] + bias[n] ) (+ R[m, n])
+// W is (N, K) row-major, as PyTorch's nn.Linear stores it. epi in {none, gelu(erf), silu,
+// quick_gelu, relu}. Created once for a shape (weights packed into oneDNN's preferred
+// layout, bf16 if requested); run() many times. M may be smaller than max_M at run time.
+enum class Act { none, gelu, silu, quick_gelu, relu, relu_sq, sigmoid };
+enum class WType { f32, bf16 };
+struct MatmulDesc {
+  int64_t max_M = 0, K = 0, N = 0;
+  int64_t ldx = 0;  // 0 = K
+  int64_t ldy = 0;  // 0 = N
+  int64_t ldr = 0;  // residual leading dim, 0 = ldy
+  bool bias = false;
+  Act act = Act::none;
+  bool residual = false;  // Y = epi(XW^T + b) + R; R may alias Y (in-place residual)
+  WType wtype = WType::f32;
+};
+class Matmul {
+ public:
+  // W: (N, K) float32 row-major; bias: N floats (may be null if !desc.bias). Both are copied
+  // or packed: the caller's buffers need not outlive the object.
+  Matmul(const MatmulDesc& desc, const float* W, const float* bias);
+  ~Matmul();
+  Matmul(const Matmul&) = delete;
+  Matmul& operator=(const Matmul&) = delete;
+  // M <= max_M rows. R is read only when desc.residual.
+  void run(const float* X, float* Y, int64_t M, const float* R = nullptr) const;
+  const MatmulDesc& desc() const;
+  const char* impl_name() const;  // oneDNN's implementation string
+  size_t scratch_bytes() const;   // for the planner's report
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// ---------------------------------------------------------------- norms
+// LayerNorm over the last dim: y = (x - mean) / sqrt(var + eps) * gamma + beta
+// (gamma/beta may be null: no affine). x and y may alias.
+void layernorm(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int64_t C,
+               const float* gamma, const float* beta, float eps);
+// AdaLN: y = LayerNorm(x; no affine, eps) * (1 + scale[b]) + shift[b], where row r belongs
+// to item b = r / rows_per_item; scale/shift rows of item b are at ss + b * ld_ss (scale)
+// and ss + b * ld_ss + C (shift) — the layout of Linear(SiLU(emb)) -> [scale | shift].
+// act_silu: apply SiLU after the modulation (LPA's "AdaLN + SiLU").
+void adaln(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int64_t C,
+           int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps, bool act_silu);
+// GroupNorm per row over G groups of C/G channels, affine per channel:
+// y[g] = (x[g] - mean_g) / sqrt(var_g + eps) * gamma + beta. (RWKV's ln_x.)
+void groupnorm(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int64_t C,
+               int64_t groups, const float* gamma, const float* beta, float eps);
+
+// ---------------------------------------------------------------- element-wise
+// In place over a rows x cols matrix with leading dim ld.
+void activation(float* x, int64_t ld, int64_t rows, int64_t cols, Act act);
+// y = x * act(g) (gate; act = none is a plain product). y may alias x.
+void mul_act(const float* x, int64_t ldx, const float* g, int64_t ldg, float* y, int64_t ldy,
+             int64_t rows, int64_t cols, Act act);
+// y = alpha * a + beta * b (all rows x cols with their own ld). y may alias a or b.
+void axpby(float alpha, const float* a, int64_t lda, float beta, const float* b, int64_t ldb,
+           float* y, int64_t ldy, int64_t rows, int64_t cols);
+// y[r, c] = x[r, c] + v[c] (row broadcast add). y may alias x.
+void add_row(const float* x, int64_t ldx, const float* v, float* y, int64_t ldy, int64_t rows,
+             int64_t cols);
+// softmax over each row, in place.
+void softmax_rows(float* x, int64_t ld, int64_t rows, int64_t cols);
+// softplus(x) = log(1 + exp(x)), with PyTorch's threshold 20 (x > 20 -> x).
+float softplus(float x);
+
+// ---------------------------------------------------------------- attention
+// Multi-head scaled dot-product attention, online softmax, per item b and head h:
+//   o[n] = sum_m softmax_m( q[n].k[m] * scale ) v[m]
+// q rows: q + (b*Nq + n)*ldq + h*dh (likewise k, v, o) — so Q, K, V may be column slices
+// of one fused QKV buffer. Options:
+//   zero_attn: one extra key and value of zeros appended (PyTorch add_zero_attn): an extra
+//              logit 0 in every softmax with a zero value; never masked.
+//   kv_valid:  per item, keys m >= kv_valid[b] are masked (key padding); null = all valid.
+//   causal:    keys m > n are masked (CLIP).
+struct AttnDesc {
+  int64_t B = 1, Nq = 1, Nk = 1, H = 1, dh = 64;
+  int64_t ldq = 0, ldk = 0, ldv = 0, ldo = 0;  // 0 = H*dh
+  float scale = 0;                              // 0 = 1/sqrt(dh)
+  bool zero_attn = false, causal = false;
+};
+void attention(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
+               const int32_t* kv_valid);
+
+// ---------------------------------------------------------------- two-person sequence
+// Interleave (Causal Interactive Injection + Role-Evolving Scanning):
+//   X (B, 2T, 2C): X[b, 2j] = [a[b,j] | b[b,j]], X[b, 2j+1] = [b[b,j] | a[b,j]]
+// a, b: (B, T, C) with leading dim lda / ldb; X contiguous (ld = 2C).
+void interleave(const float* a, int64_t lda, const float* b, int64_t ldb, float* X, int64_t B,
+                int64_t T, int64_t C);
+// Split-sum back: a'[j] = X[2j, :C] + X[2j+1, C:], b'[j] = X[2j, C:] + X[2j+1, :C].
+// X contiguous (B, 2T, 2C); outputs (B, T, C) with leading dims lda / ldb.
+void split_sum(const float* X, float* a, int64_t lda, float* b, int64_t ldb, int64_t B,
+               int64_t T, int64_t C);
+// Zero rows t >= valid[b] of (B, T, C) (LPA zeroes padded frames). valid null = no-op.
+void zero_padded(float* x, int64_t ld, int64_t B, int64_t T, int64_t C, const int32_t* valid);
+
+// ---------------------------------------------------------------- 1-D convolutions
+// Conv1d over time on (B, T, Cin) row-major data, "same" padding (zeros), dilation dil:
+//   y[b, t, o] = bias[o] + sum_{i, j<Kw} W[o, i, j] * x[b, t + (j - (Kw-1)/2) * dil, i]
+// W is PyTorch's (Cout, Cin, Kw). Kw in {1, 3} (odd). Built once (weights repacked),
+// run many times; act fused after the bias.
+struct Conv1dDesc {
+  int64_t B = 1, max_T = 1, Cin = 1, Cout = 1, Kw = 3, dil = 1;
+  Act act = Act::none;
+  bool residual = false;  // y += R (same layout as y)
+  WType wtype = WType::f32;
+};
+class Conv1d {
+ public:
+  Conv1d(const Conv1dDesc& d, const float* W, const float* bias);
+  ~Conv1d();
+  Conv1d(const Conv1d&) = delete;
+  Conv1d& operator=(const Conv1d&) = delete;
+  // x (B, T, Cin) contiguous, y (B, T, Cout) contiguous; T <= max_T. scratch: at least
+  // scratch_floats() floats (the im2col buffer), owned by the caller.
+  void run(const float* x, float* y, int64_t T, float* scratch, const float* R = nullptr) const;
+  size_t scratch_floats() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+// Depthwise causal conv, kernel Kw (Mamba: 4), left zero padding Kw-1, with bias, then
+// optionally SiLU:  y[b,n,c] = act(bias[c] + sum_j W[c, j] * x[b, n - (Kw-1) + j, c])
+// reverse: the same on the sequence reversed in n (anti-causal: reads n .. n+Kw-1),
+// written back in the original order. W is (C, Kw) (PyTorch's (C, 1, Kw)).
+void dwconv_causal(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, int64_t N,
+                   int64_t C, const float* W, int64_t Kw, const float* bias, bool silu,
+                   bool reverse);
+
+// ---------------------------------------------------------------- RWKV-6
+// Token shift per head (head size hs): for channel c of head h, with half = hs/2,
+//   y[n, c] = x[n - d, c] if (c mod hs) <  half
+//             x[n + d, c] if (c mod hs) >= half     (zero outside 0..N-1)
+void token_shift(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, int64_t N,
+                 int64_t D, int64_t hs, int64_t d);
+// WKV-6 per item and head (head size hs = 64), state S[j][i] over key channel j, value i:
+//   forward (n = 0..N-1):  y[n] += r[n] . (u (.) k[n] v[n]^T + S);  S = diag(e[n]) S + k[n] v[n]^T
+//   backward (n = N-1..0): y[n] += r[n] . S;                       S = diag(e[n]) S + k[n] v[n]^T
+// with e = exp(-exp(w)). bidirectional = both (forward's bonus term once), else forward only.
+// r, k, v, w: (B, N, D) with their lds; u: (H, hs); y: (B, N, D) overwritten.
+// Float32 state, one head per thread.
+void wkv6(const float* r, int64_t ldr, const float* k, int64_t ldk, const float* v, int64_t ldv,
+          const float* w, int64_t ldw, const float* u, float* y, int64_t ldy, int64_t B,
+          int64_t N, int64_t D, int64_t hs, bool bidirectional);
+
+// ---------------------------------------------------------------- Mamba-1 selective scan
+// Per item b and channel c (d_inner channels, d_state S = 16), in order n = 0..N-1, or
+// N-1..0 when reverse:
+//   dt = softplus(delta[n,c] + dt_bias[c]);   h[s] = exp(dt * A[c,s]) h[s] + dt u[n,c] Bm[n,s]
+//   y[n,c] = (sum_s h[s] Cm[n,s] + D[c] u[n,c]) * silu(z[n,c])
+// accumulate: y += that (for the second direction); else y = that.
+// A is -exp(A_log), (d_inner, S). Bm, Cm: (B, N, S) with lds (slices of x_proj's output).
+struct ScanDesc {
+  int64_t B = 1, N = 1, d_inner = 1, d_state = 16;
+  int64_t ldu = 0, lddelta = 0, ldB = 0, ldC = 0, ldz = 0, ldy = 0;  // 0 = d_inner (B, C: d_state)
+  bool reverse = false, accumulate = false;
+};
+void selective_scan(const ScanDesc& d, const float* u, const float* delta, const float* dt_bias,
+                    const float* A, const float* Bm, const float* Cm, const float* Dskip,
+                    const float* z, float* y);
+
+}  // namespace tmo::k

@@ -1,0 +1,39 @@
+// The configuration of a model: what a model file's __metadata__ "config" holds (README,
+// "Model file"). Sizes are read off the checkpoint by the converter; direction and shift of
+// the RWKV mixer are options (they leave no trace in the weights).
+#pragma once
+#include <cstdint>
+#include <string>
+
+namespace tmo {
+
+struct ModelConfig {
+  int format_version = 1;
+  std::string arch = "timotion";   // "timotion" | "intergen"
+  std::string mixer = "transformer";  // "transformer" | "rwkv" | "mamba" (timotion only)
+  std::string direction = "bi";    // "bi" | "causal" (rwkv, mamba)
+  int shift = 1;                   // token-shift distance (rwkv)
+  int64_t latent_dim = 512;        // C
+  int64_t num_layers = 5;
+  int64_t num_heads = 16;          // transformer/intergen heads; rwkv: D/64
+  int64_t ff_size = 2048;
+  bool lpa = true;                 // LPA branch (timotion)
+  int64_t lpa_blocks = 1;          // ResConv1D blocks in LPA's conv
+  int64_t d_state = 16, d_conv = 4, dt_rank = 0;  // mamba (dt_rank = ceil(D/16))
+  int64_t motion_dim = 262;        // per person
+  int64_t max_len = 5000;          // pe rows
+  // CLIP text tower
+  int64_t clip_layers = 12, clip_width = 768, clip_heads = 12, clip_ctx = 77;
+  int64_t clip_vocab = 49408;
+  int64_t text_enc_layers = 2, text_enc_heads = 8, text_enc_ff = 2048;
+  // diffusion
+  int train_steps = 1000;
+  std::string schedule = "cosine";
+  int default_steps = 50;
+  double default_cfg = 3.5;
+  int default_frames = 210;
+  bool synthetic = false;          // random weights (make-model): say so wherever it is used
+  std::string source;              // what it was made from (checkpoint name or preset)
+};
+
+}  // namespace tmo

@@ -1,0 +1,38 @@
+# Every tests/test_*.cpp is one GoogleTest executable; tests/support/*.cpp holds the scalar
+# references and helpers they share (finding ../shared, .npy comparison, temporary folders).
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+file(GLOB support_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
+add_library(timotion_test_support STATIC ${support_srcs})
+target_include_directories(timotion_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(timotion_test_support PUBLIC timotion_diffusion GTest::gtest)
+target_compile_definitions(timotion_test_support PUBLIC
+  TIMOTION_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  TIMOTION_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+target_compile_options(timotion_test_support PRIVATE ${TIMOTION_WARNINGS})
+
+file(GLOB test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+foreach(src ${test_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  target_link_libraries(${name} PRIVATE timotion_test_support GTest::gtest_main)
+  target_compile_options(${name} PRIVATE ${TIMOTION_WARNINGS})
+  add_dependencies(${name} timotion)
+  # test_e2e_*: whole-model runs, skipped under the sanitizers (they are slow there).
+  if(name MATCHES "^test_e2e_")
+    set(label e2e)
+  else()
+    set(label unit)
+  endif()
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${label})
+endforeach()
+
+# Formatting is part of the suite: unformatted sources fail it.
+find_program(CLANG_FORMAT NAMES clang-format clang-format-14)
+if(CLANG_FORMAT)
+  add_test(NAME clang_format
+    COMMAND ${CMAKE_COMMAND} -DCLANG_FORMAT=${CLANG_FORMAT} -DSRC=${PROJECT_SOURCE_DIR}
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/check_format.cmake)
+endif()

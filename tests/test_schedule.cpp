@@ -1,0 +1,31 @@
+#include <cmath>
+
+#include "diffusion/schedule.h"
+#include "support/support.h"
+
+using namespace tmo;
+
+TEST(Schedule, Ddim50IsStride20) {
+  auto s = diff::ddim_timesteps(50);
+  ASSERT_EQ(s.size(), 50u);
+  for (int i = 0; i < 50; ++i) EXPECT_EQ(s[i], 20 * i);
+}
+
+TEST(Schedule, OfficialRuleAcceptsAndRejects) {
+  EXPECT_EQ(diff::ddim_timesteps(1000).size(), 1000u);
+  EXPECT_EQ(diff::ddim_timesteps(100).size(), 100u);
+  EXPECT_EQ(diff::ddim_timesteps(250).size(), 250u);
+  EXPECT_THROW(diff::ddim_timesteps(1), Error);  // stride 1000 is outside range(1, 1000)
+  EXPECT_THROW(diff::ddim_timesteps(0), Error);
+  EXPECT_THROW(diff::ddim_timesteps(999), Error);  // no integer stride gives 999 steps
+}
+
+TEST(Schedule, CosineAlphaBar) {
+  auto a = diff::cosine_alphas_cumprod();
+  ASSERT_EQ(a.size(), 1000u);
+  // ᾱ_0 = 1 - β_0 with β_0 = 1 - ᾱ(0.001)/ᾱ(0)
+  auto f = [](double s) { return std::pow(std::cos((s + 0.008) / 1.008 * M_PI / 2), 2); };
+  EXPECT_NEAR(a[0], f(0.001) / f(0.0), 1e-15);
+  for (int i = 1; i < 1000; ++i) EXPECT_LT(a[i], a[i - 1]);
+  EXPECT_GT(a[999], 0.0);
+}

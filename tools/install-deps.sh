@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Installs what timotion needs from Debian's archive, and nothing else. Idempotent: it runs
+# `apt-get update` and `apt-get install` only when a package is missing.
+#   tools/install-deps.sh           build + test dependencies
+#   tools/install-deps.sh --browser also Chromium (for the HTML viewer's screenshot check)
+set -euo pipefail
+pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev libgtest-dev libgmock-dev
+      libbenchmark-dev nlohmann-json3-dev libutf8proc-dev zlib1g-dev libcli11-dev
+      clang-format python3-torch python3-numpy)
+for a in "$@"; do
+  case "$a" in
+    --browser) pkgs+=(chromium) ;;
+    --fuzz) pkgs+=(clang libclang-rt-14-dev) ;;
+    -h|--help) sed -n '2,5p' "$0"; exit 0 ;;
+    *) echo "install-deps.sh: unknown option $a" >&2; exit 2 ;;
+  esac
+done
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install-deps: all ${#pkgs[@]} packages present"
+  exit 0
+fi
+echo "install-deps: installing ${missing[*]}"
+SUDO=""
+[ "$(id -u)" -ne 0 ] && SUDO=sudo
+$SUDO apt-get update -qq
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+echo "install-deps: done"

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The whole test suite: installs what is missing, builds Release and the sanitizer build,
+# runs every test through ctest and prints the summary. Golden-data tests read ../shared
+# (or $TIMOTION_SHARED) and skip, saying so, where it is absent.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+tools/install-deps.sh
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
+start=$(date +%s)
+echo "== build (Release)"
+tools/build.sh release
+echo "== tests (Release)"
+rc=0
+ctest --test-dir build --output-on-failure -j 2 || rc=1
+if [ "${TIMOTION_SKIP_ASAN:-0}" != 1 ]; then
+  echo "== build (AddressSanitizer + UndefinedBehaviorSanitizer)"
+  tools/build.sh asan
+  echo "== unit tests under ASan+UBSan"
+  ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
+    ctest --test-dir build-asan --output-on-failure -j 2 -L unit || rc=1
+fi
+echo "== test.sh finished in $(( $(date +%s) - start )) s, $([ $rc = 0 ] && echo PASSED || echo FAILED)"
+exit $rc
