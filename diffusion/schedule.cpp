@@ -14,7 +14,8 @@ std::vector<double> cosine_alphas_cumprod() {
   std::vector<double> out(kTrainSteps);
   double prod = 1.0;
   for (int i = 0; i < kTrainSteps; ++i) {
-    double beta = std::min(1.0 - abar((i + 1) / double(kTrainSteps)) / abar(i / double(kTrainSteps)), 0.999);
+    double beta =
+        std::min(1.0 - abar((i + 1) / double(kTrainSteps)) / abar(i / double(kTrainSteps)), 0.999);
     prod *= 1.0 - beta;
     out[i] = prod;
   }
@@ -25,7 +26,7 @@ std::vector<int> ddim_timesteps(int K) {
   if (K < 1 || K > kTrainSteps)
     throw Error("--steps " + std::to_string(K) + ": the ddim schedule takes 1 to 1000 steps");
   for (int s = 1; s < kTrainSteps; ++s) {  // the official loop: range(1, 1000)
-    int len = (kTrainSteps + s - 1) / s;  // len(range(0, 1000, s))
+    int len = (kTrainSteps + s - 1) / s;   // len(range(0, 1000, s))
     if (len == K) {
       std::vector<int> v;
       for (int i = 0; i < kTrainSteps; i += s) v.push_back(i);

@@ -17,8 +17,8 @@ std::vector<double> cosine_alphas_cumprod();
 std::vector<int> ddim_timesteps(int K);
 
 struct Schedule {
-  std::vector<int> steps;          // original step numbers, ascending (steps[k] for k = 0..K-1)
-  std::vector<double> alpha_bar;   // ᾱ at steps[k]
+  std::vector<int> steps;         // original step numbers, ascending (steps[k] for k = 0..K-1)
+  std::vector<double> alpha_bar;  // ᾱ at steps[k]
 };
 Schedule make_ddim_schedule(int K);
 

@@ -123,7 +123,8 @@ NpyArray parse_npy(const uint8_t* data, size_t size, const std::string& name) {
     n *= d;
   }
   size_t esz = (dt == "<f4" || dt == "<i4") ? 4 : 8;
-  if (size_t(n) > (size - off) / esz) throw Error(name + ": truncated .npy data (shape " + a.shape_str() + ")");
+  if (size_t(n) > (size - off) / esz)
+    throw Error(name + ": truncated .npy data (shape " + a.shape_str() + ")");
   const uint8_t* src = data + off;
   if (dt == "<f4") {
     a.f32.resize(n);
@@ -169,7 +170,8 @@ void write_npy_raw(const std::string& path, const void* data, size_t esz, const 
     n *= size_t(shape[i]);
   }
   shp += ")";
-  std::string h = std::string("{'descr': '") + descr + "', 'fortran_order': False, 'shape': " + shp + ", }";
+  std::string h =
+      std::string("{'descr': '") + descr + "', 'fortran_order': False, 'shape': " + shp + ", }";
   size_t total = 10 + h.size() + 1;
   size_t pad = (64 - total % 64) % 64;
   h += std::string(pad, ' ') + "\n";

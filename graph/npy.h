@@ -24,8 +24,7 @@ NpyArray read_npy(const std::string& path);
 // Parses an in-memory .npy (used by read_npy and the fuzzer). `name` appears in errors.
 NpyArray parse_npy(const uint8_t* data, size_t size, const std::string& name);
 void write_npy(const std::string& path, const float* data, const std::vector<int64_t>& shape);
-void write_npy_i32(const std::string& path, const int32_t* data,
-                   const std::vector<int64_t>& shape);
+void write_npy_i32(const std::string& path, const int32_t* data, const std::vector<int64_t>& shape);
 
 // Writes `bytes` to path atomically (temporary file in the same folder, then rename).
 void write_file_atomic(const std::string& path, const void* bytes, size_t n);

@@ -37,9 +37,12 @@ bool cpu_has_bf16() {
 }
 const char* isa_name(Isa i) {
   switch (i) {
-    case Isa::avx512: return "avx512";
-    case Isa::avx2: return "avx2";
-    default: return "scalar";
+    case Isa::avx512:
+      return "avx512";
+    case Isa::avx2:
+      return "avx2";
+    default:
+      return "scalar";
   }
 }
 

@@ -22,10 +22,10 @@ namespace tmo::k {
 
 // ---------------------------------------------------------------- ISA dispatch
 enum class Isa { scalar, avx2, avx512 };
-Isa isa();               // the path in use (default: best the CPU has)
-Isa best_isa();          // best the CPU supports
-void set_isa(Isa isa);   // force a path (clamped to what the CPU supports)
-bool cpu_has_bf16();     // AVX512-BF16 dot products available
+Isa isa();              // the path in use (default: best the CPU has)
+Isa best_isa();         // best the CPU supports
+void set_isa(Isa isa);  // force a path (clamped to what the CPU supports)
+bool cpu_has_bf16();    // AVX512-BF16 dot products available
 const char* isa_name(Isa isa);
 
 // ---------------------------------------------------------------- bf16 helpers
@@ -115,7 +115,7 @@ float softplus(float x);
 struct AttnDesc {
   int64_t B = 1, Nq = 1, Nk = 1, H = 1, dh = 64;
   int64_t ldq = 0, ldk = 0, ldv = 0, ldo = 0;  // 0 = H*dh
-  float scale = 0;                              // 0 = 1/sqrt(dh)
+  float scale = 0;                             // 0 = 1/sqrt(dh)
   bool zero_attn = false, causal = false;
 };
 void attention(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
@@ -129,8 +129,8 @@ void interleave(const float* a, int64_t lda, const float* b, int64_t ldb, float*
                 int64_t T, int64_t C);
 // Split-sum back: a'[j] = X[2j, :C] + X[2j+1, C:], b'[j] = X[2j, C:] + X[2j+1, :C].
 // X contiguous (B, 2T, 2C); outputs (B, T, C) with leading dims lda / ldb.
-void split_sum(const float* X, float* a, int64_t lda, float* b, int64_t ldb, int64_t B,
-               int64_t T, int64_t C);
+void split_sum(const float* X, float* a, int64_t lda, float* b, int64_t ldb, int64_t B, int64_t T,
+               int64_t C);
 // Zero rows t >= valid[b] of (B, T, C) (LPA zeroes padded frames). valid null = no-op.
 void zero_padded(float* x, int64_t ld, int64_t B, int64_t T, int64_t C, const int32_t* valid);
 
@@ -181,8 +181,8 @@ void token_shift(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, 
 // r, k, v, w: (B, N, D) with their lds; u: (H, hs); y: (B, N, D) overwritten.
 // Float32 state, one head per thread.
 void wkv6(const float* r, int64_t ldr, const float* k, int64_t ldk, const float* v, int64_t ldv,
-          const float* w, int64_t ldw, const float* u, float* y, int64_t ldy, int64_t B,
-          int64_t N, int64_t D, int64_t hs, bool bidirectional);
+          const float* w, int64_t ldw, const float* u, float* y, int64_t ldy, int64_t B, int64_t N,
+          int64_t D, int64_t hs, bool bidirectional);
 
 // ---------------------------------------------------------------- Mamba-1 selective scan
 // Per item b and channel c (d_inner channels, d_state S = 16), in order n = 0..N-1, or

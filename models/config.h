@@ -9,19 +9,19 @@ namespace tmo {
 
 struct ModelConfig {
   int format_version = 1;
-  std::string arch = "timotion";   // "timotion" | "intergen"
+  std::string arch = "timotion";      // "timotion" | "intergen"
   std::string mixer = "transformer";  // "transformer" | "rwkv" | "mamba" (timotion only)
-  std::string direction = "bi";    // "bi" | "causal" (rwkv, mamba)
-  int shift = 1;                   // token-shift distance (rwkv)
-  int64_t latent_dim = 512;        // C
+  std::string direction = "bi";       // "bi" | "causal" (rwkv, mamba)
+  int shift = 1;                      // token-shift distance (rwkv)
+  int64_t latent_dim = 512;           // C
   int64_t num_layers = 5;
-  int64_t num_heads = 16;          // transformer/intergen heads; rwkv: D/64
+  int64_t num_heads = 16;  // transformer/intergen heads; rwkv: D/64
   int64_t ff_size = 2048;
-  bool lpa = true;                 // LPA branch (timotion)
-  int64_t lpa_blocks = 1;          // ResConv1D blocks in LPA's conv
+  bool lpa = true;                                // LPA branch (timotion)
+  int64_t lpa_blocks = 1;                         // ResConv1D blocks in LPA's conv
   int64_t d_state = 16, d_conv = 4, dt_rank = 0;  // mamba (dt_rank = ceil(D/16))
-  int64_t motion_dim = 262;        // per person
-  int64_t max_len = 5000;          // pe rows
+  int64_t motion_dim = 262;                       // per person
+  int64_t max_len = 5000;                         // pe rows
   // CLIP text tower
   int64_t clip_layers = 12, clip_width = 768, clip_heads = 12, clip_ctx = 77;
   int64_t clip_vocab = 49408;
@@ -32,8 +32,8 @@ struct ModelConfig {
   int default_steps = 50;
   double default_cfg = 3.5;
   int default_frames = 210;
-  bool synthetic = false;          // random weights (make-model): say so wherever it is used
-  std::string source;              // what it was made from (checkpoint name or preset)
+  bool synthetic = false;  // random weights (make-model): say so wherever it is used
+  std::string source;      // what it was made from (checkpoint name or preset)
 };
 
 }  // namespace tmo

@@ -39,8 +39,10 @@ std::string golden_dir(const std::string& name) {
 std::string shell_quote(const std::string& s) {
   std::string r = "'";
   for (char c : s) {
-    if (c == '\'') r += "'\\''";
-    else r += c;
+    if (c == '\'')
+      r += "'\\''";
+    else
+      r += c;
   }
   return r + "'";
 }
@@ -120,14 +122,13 @@ std::string converted_golden(const std::string& name, const std::string& dtype) 
   // RWKV/Mamba goldens state their direction and shift in meta.json; the converter's
   // defaults (bi, 1) are what they use.
   std::string part = out + ".part." + std::to_string(::getpid());
-  std::string cmd = "gzip -dc " + shell_quote(ckpt) + " > " + shell_quote(plain) +
-                    " && /usr/bin/python3 " + shell_quote(source_dir() + "/tools/convert_checkpoint.py") +
-                    " --ckpt " + shell_quote(plain) + " --vocab " +
-                    shell_quote(s + "/data/clip/bpe_simple_vocab_16e6.txt.gz") + " --mean " +
-                    shell_quote(s + "/data/interhuman/global_mean.npy") + " --std " +
-                    shell_quote(s + "/data/interhuman/global_std.npy") + " --dtype " + dtype +
-                    extra + " --out " + shell_quote(part) + " && mv " +
-                    shell_quote(part) + " " + shell_quote(out);
+  std::string cmd =
+      "gzip -dc " + shell_quote(ckpt) + " > " + shell_quote(plain) + " && /usr/bin/python3 " +
+      shell_quote(source_dir() + "/tools/convert_checkpoint.py") + " --ckpt " + shell_quote(plain) +
+      " --vocab " + shell_quote(s + "/data/clip/bpe_simple_vocab_16e6.txt.gz") + " --mean " +
+      shell_quote(s + "/data/interhuman/global_mean.npy") + " --std " +
+      shell_quote(s + "/data/interhuman/global_std.npy") + " --dtype " + dtype + extra + " --out " +
+      shell_quote(part) + " && mv " + shell_quote(part) + " " + shell_quote(out);
   RunResult r = run(cmd);
   if (r.code != 0) {
     ADD_FAILURE() << "converting " << ckpt << " failed:\n" << r.err;

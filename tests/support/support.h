@@ -15,10 +15,10 @@ std::string shared_dir();
 // shared_dir()/golden/<name>, or empty when absent.
 std::string golden_dir(const std::string& name);
 // Skips the calling test (GTEST_SKIP) with a message naming what is missing.
-#define TMO_REQUIRE_GOLDEN(var, name)                                               \
-  std::string var = ::tmo::test::golden_dir(name);                                  \
-  if (var.empty()) GTEST_SKIP() << "../shared/golden/" << name                      \
-                                << " is absent (set TIMOTION_SHARED): skipping";
+#define TMO_REQUIRE_GOLDEN(var, name)              \
+  std::string var = ::tmo::test::golden_dir(name); \
+  if (var.empty())                                 \
+    GTEST_SKIP() << "../shared/golden/" << name << " is absent (set TIMOTION_SHARED): skipping";
 
 // The golden checkpoint of `name` converted with tools/convert_checkpoint.py (float32 unless
 // dtype says otherwise), cached under the build tree. Fails the test if conversion fails.

@@ -15,9 +15,7 @@ void add_tokenize(CLI::App& app) {
 void add_encode(CLI::App& app) {
   add_not_built(app, "encode", "text conditions (B, 768)", "issue 6");
 }
-void add_denoise(CLI::App& app) {
-  add_not_built(app, "denoise", "one network call", "issue 7");
-}
+void add_denoise(CLI::App& app) { add_not_built(app, "denoise", "one network call", "issue 7"); }
 void add_generate(CLI::App& app) {
   add_not_built(app, "generate", "text to two-person motion", "issue 8");
 }
