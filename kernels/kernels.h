@@ -39,7 +39,7 @@ float f16_to_f32(uint16_t x);
 // W is (N, K) row-major, as PyTorch's nn.Linear stores it. epi in {none, gelu(erf), silu,
 // quick_gelu, relu}. Created once for a shape (weights packed into oneDNN's preferred
 // layout, bf16 if requested); run() many times. M may be smaller than max_M at run time.
-enum class Act { none, gelu, silu, quick_gelu, relu, relu_sq, sigmoid };
+enum class Act { none, gelu, silu, quick_gelu, relu, relu_sq, sigmoid, tanh };
 enum class WType { f32, bf16 };
 struct MatmulDesc {
   int64_t max_M = 0, K = 0, N = 0;
@@ -200,4 +200,14 @@ void selective_scan(const ScanDesc& d, const float* u, const float* delta, const
                     const float* A, const float* Bm, const float* Cm, const float* Dskip,
                     const float* z, float* y);
 
+}  // namespace tmo::k
+
+// ---------------------------------------------------------------- graph helpers (modulate.cpp)
+namespace tmo::k {
+// Modulation half of AdaLN: y = x * (1 + ss[item, :C]) + ss[item, C:2C], item = row / rows_per_item.
+void modulate(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int64_t C,
+              int64_t rows_per_item, const float* ss, int64_t ld_ss);
+// y[r, c] = a[r, c] + b[r, c] * v[c]   (RWKV's lerps: x + xx * maa). y may alias a.
+void mul_col(const float* a, int64_t lda, const float* b, int64_t ldb, const float* v, float* y,
+             int64_t ldy, int64_t rows, int64_t cols);
 }  // namespace tmo::k

@@ -4,7 +4,8 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 file(GLOB support_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
-add_library(timotion_test_support STATIC ${support_srcs})
+# The allocation counter of the CLI (it replaces malloc) is linked into every test too.
+add_library(timotion_test_support STATIC ${support_srcs} ${PROJECT_SOURCE_DIR}/tools/cli/alloc_count.cpp)
 target_include_directories(timotion_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(timotion_test_support PUBLIC timotion_diffusion GTest::gtest)
 target_compile_definitions(timotion_test_support PUBLIC

@@ -1,0 +1,218 @@
+// The static graph: a small IR the models build once, and the executor that runs it.
+//
+// Tensors are 2-D row-major matrices (rows x cols, leading dim ld); sequence structure
+// (items of N rows) is a parameter of the nodes that need it. Kinds:
+//   input    - written by the caller before run() (x, t-embeddings, text condition, ...)
+//   weight   - a read-only pointer owned elsewhere (the model file) or by the graph (constant)
+//   arena    - an intermediate; its storage is planned into one arena at compile time
+//   view     - rows/cols window of another tensor (same storage, no copy)
+// Nodes: an op (enum), input tensor ids, one output tensor, and parameters. The builder
+// methods below state each op's shape rule; the kernel is the kernels/ function of the same
+// name. Program compiles a Graph: fusion passes, kernel primitives (oneDNN) created, memory
+// planned; run() walks the nodes and performs no heap allocation.
+#pragma once
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "kernels/kernels.h"
+
+namespace tmo::g {
+
+using TId = int;
+
+enum class Op : uint8_t {
+  matmul,       // y = x W^T (+bias, act, +residual when fused)         [rows, N]
+  add_row,      // y = x + v (v a weight vector of cols)
+  act,          // y = act(x)
+  add,          // y = alpha*a + beta*b
+  layernorm,    // y = LN(x) (gamma/beta optional)
+  modulate,     // y = x * (1 + scale[item]) + shift[item]
+  adaln,        // fused layernorm(no affine) + modulate (+ silu)
+  groupnorm,    // per-row GroupNorm, affine
+  mul_act,      // y = x * act(g)
+  mul_col,      // y = a + b * v[c]   (v a weight vector; RWKV's lerps)
+  attention,    // multi-head attention over q, k, v views
+  interleave,   // X (B, 2T, 2C) from a, b
+  split_sum,    // a', b' from X, written as one (2*B*T, C) tensor: a' rows then b' rows
+  zero_padded,  // rows t >= valid of each item set to 0 (in place copy)
+  conv1d,       // time convolution, kernel 1 or 3
+  dwconv,       // depthwise causal conv (Mamba)
+  token_shift,  // RWKV token shift
+  wkv6,         // RWKV-6 WKV
+  scan,         // Mamba selective scan
+  gather,       // y[r] = table[ids[r]] (token embedding)
+  pick_rows,    // y[b] = x[b * N + idx[b]]
+  copy,         // y = x (strided copy)
+};
+const char* op_name(Op op);
+
+enum class Kind : uint8_t { input, weight, arena, view };
+
+struct Tensor {
+  std::string name;
+  Kind kind = Kind::arena;
+  int64_t rows = 0, cols = 0, ld = 0;
+  // view: window of `base` starting at (row_off, col_off)
+  TId base = -1;
+  int64_t row_off = 0, col_off = 0;
+  const float* wptr = nullptr;  // weight
+  int owned_const = -1;         // index into Graph::consts_ for graph-owned weights
+  bool is_output = false;
+  // planning
+  int64_t offset = -1;  // in floats, into the arena (root tensors only)
+  int first = -1, last = -1;
+};
+
+// Integer arrays the caller sets per run (valid lengths, token ids, row indices).
+enum class IntSlot : uint8_t { none, valid, valid2x, valid_rows2, ids, pick };
+
+struct Node {
+  Op op;
+  std::vector<TId> in;
+  TId out = -1;
+  std::string name;
+  // parameters (meaning per op, see graph.cpp's executor)
+  k::Act act = k::Act::none;
+  float eps = 0, alpha = 1, beta = 1;
+  int64_t items = 1, n = 1, c = 0, groups = 1, kw = 1, dil = 1, hs = 64, shift = 1;
+  bool flag = false, flag2 = false, rev = false;
+  const float* w = nullptr;   // weights the node reads directly (matmul W, conv W, ...)
+  const float* w2 = nullptr;  // second weight vector (bias, beta, ...)
+  const float* w3 = nullptr;
+  const float* w4 = nullptr;
+  int64_t wN = 0, wK = 0;     // matmul / conv weight sizes
+  IntSlot slot = IntSlot::none;
+  TId residual = -1;          // fused residual (matmul/conv)
+  TId scratch = -1;           // planned scratch (conv im2col)
+  k::AttnDesc attn;
+  k::ScanDesc scan;
+  bool dead = false;          // removed by a fusion pass
+};
+
+class Graph {
+ public:
+  // ---- tensors
+  TId input(const std::string& name, int64_t rows, int64_t cols);
+  TId weight(const std::string& name, const float* p, int64_t rows, int64_t cols);
+  TId constant(const std::string& name, std::vector<float> data, int64_t rows, int64_t cols);
+  TId view(TId base, int64_t row_off, int64_t rows, int64_t col_off, int64_t cols);
+  void mark_output(TId t);
+  const float* const_data(int idx) const { return consts_[idx]->data(); }
+  // A graph-owned copy of a weight (e.g. a column slice of a matrix) that lives as long as
+  // the graph and its programs.
+  const float* own(std::vector<float> data);
+
+  // ---- ops (shape rules)
+  // Linear: y = act(x W^T + bias) + residual; W (N, x.cols). Emitted as matmul, add_row, act,
+  // add nodes; the fusion pass folds them into one matmul epilogue.
+  TId linear(TId x, const float* W, int64_t N, const float* bias, k::Act act = k::Act::none,
+             TId residual = -1, const std::string& name = "");
+  TId act(TId x, k::Act a, const std::string& name = "");
+  TId add(TId a, TId b, float alpha = 1, float beta = 1, const std::string& name = "");
+  TId layernorm(TId x, const float* gamma, const float* beta, float eps,
+                const std::string& name = "");
+  // AdaLN: LN(x; no affine, eps) * (1 + ss[item, :C]) + ss[item, C:2C], item = row / rows_per_item.
+  // Emitted as layernorm + modulate (+ act silu); fused into adaln.
+  TId adaln(TId x, TId ss, int64_t rows_per_item, float eps, bool silu,
+            const std::string& name = "");
+  TId groupnorm(TId x, int64_t groups, const float* gamma, const float* beta, float eps,
+                const std::string& name = "");
+  TId mul_act(TId x, TId gate, k::Act a, const std::string& name = "");
+  TId mul_col(TId a, TId b, const float* v, const std::string& name = "");
+  // q, k, v: views (rows = items*Nq / items*Nk, cols = H*dh). kv_valid from an IntSlot.
+  TId attention(TId q, TId k, TId v, const k::AttnDesc& d, IntSlot kv_valid,
+                const std::string& name = "");
+  // a, b: (B*T, C) each -> X (B*2T, 2C)
+  TId interleave(TId a, TId b, int64_t B, int64_t T, const std::string& name = "");
+  // X (B*2T, 2C) -> (2*B*T, C): rows [0, BT) = a', [BT, 2BT) = b'
+  TId split_sum(TId X, int64_t B, int64_t T, const std::string& name = "");
+  TId zero_padded(TId x, int64_t items, int64_t T, IntSlot valid, const std::string& name = "");
+  // x (items*T, Cin) -> (items*T, Cout); W (Cout, Cin, Kw)
+  TId conv1d(TId x, int64_t items, int64_t T, const float* W, int64_t Cout, int64_t Kw,
+             int64_t dil, const float* bias, k::Act act, TId residual = -1,
+             const std::string& name = "");
+  TId dwconv(TId x, int64_t items, int64_t N, const float* W, int64_t Kw, const float* bias,
+             bool silu, bool reverse, const std::string& name = "");
+  TId token_shift(TId x, int64_t items, int64_t N, int64_t hs, int64_t d,
+                  const std::string& name = "");
+  TId wkv6(TId r, TId k, TId v, TId w, const float* u, int64_t items, int64_t N, int64_t hs,
+           bool bidirectional, const std::string& name = "");
+  // y (+)= scan(u, delta, ...); pass accumulate_into >= 0 to add into an earlier scan output.
+  TId scan(TId u, TId delta, TId Bm, TId Cm, TId z, const float* dt_bias, const float* A,
+           const float* D, int64_t items, int64_t N, bool reverse, TId accumulate_into = -1,
+           const std::string& name = "");
+  TId gather(const float* table, int64_t table_rows, int64_t cols, int64_t rows,
+             const std::string& name = "");
+  TId pick_rows(TId x, int64_t items, int64_t N, const std::string& name = "");
+  TId copy(TId x, const std::string& name = "");
+
+  const std::vector<Tensor>& tensors() const { return tensors_; }
+  const std::vector<Node>& nodes() const { return nodes_; }
+  const Tensor& t(TId id) const { return tensors_[id]; }
+
+ private:
+  friend class Program;
+  TId new_tensor(const std::string& name, int64_t rows, int64_t cols);
+  Node& add_node(Op op, std::vector<TId> in, TId out, const std::string& name);
+  std::vector<Tensor> tensors_;
+  std::vector<Node> nodes_;
+  std::vector<std::shared_ptr<std::vector<float>>> consts_;
+};
+
+struct CompileOptions {
+  bool fuse = true;
+  k::WType wtype = k::WType::f32;  // matrix-product weights: f32 or bf16
+  bool profile = false;            // time every node
+};
+
+struct NodeStat {
+  std::string name;  // node name
+  Op op;
+  double seconds = 0;
+  int64_t calls = 0;
+  double flops = 0;  // per call
+};
+
+class Program {
+ public:
+  Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt);
+  ~Program();
+  Program(const Program&) = delete;
+  Program& operator=(const Program&) = delete;
+
+  float* data(TId t);  // storage of an input/output (or any non-weight) tensor
+  const Tensor& tensor(TId t) const { return g_->t(t); }
+  void set_ints(IntSlot slot, const int32_t* v, size_t n);  // copied; size fixed at first set
+  void run();  // no heap allocation
+
+  size_t arena_bytes() const { return arena_floats_ * sizeof(float); }
+  size_t naive_bytes() const { return naive_floats_ * sizeof(float); }
+  size_t live_nodes() const;
+  double flops_per_run() const;
+  // Verifies that no two tensors with overlapping lifetimes overlap in the arena; returns an
+  // empty string when sound, else a description of the first conflict.
+  std::string check_plan() const;
+  std::string dot() const;  // Graphviz of the compiled (fused) graph
+  const std::vector<NodeStat>& stats() const { return stats_; }
+  void reset_stats();
+  const Graph& graph() const { return *g_; }
+
+ private:
+  struct Kern;
+  void fuse();
+  void plan();
+  float* ptr(TId t);
+  std::shared_ptr<Graph> g_;
+  CompileOptions opt_;
+  std::vector<float> arena_storage_;
+  float* arena_ = nullptr;
+  size_t arena_floats_ = 0, naive_floats_ = 0;
+  std::vector<std::unique_ptr<Kern>> kerns_;  // per node
+  std::vector<std::vector<int32_t>> ints_;
+  std::vector<NodeStat> stats_;
+};
+
+}  // namespace tmo::g

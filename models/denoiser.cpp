@@ -1,0 +1,365 @@
+#include "models/denoiser.h"
+
+#include <cmath>
+#include <cstring>
+
+#include "kernels/error.h"
+
+namespace tmo {
+
+namespace {
+
+constexpr float kAdaEps = 1e-6f;
+
+// W^T of a (K, N) row-major matrix, as the (N, K) matrix a linear node takes.
+std::vector<float> transposed(const float* w, int64_t K, int64_t N) {
+  std::vector<float> t(size_t(K * N));
+  for (int64_t k = 0; k < K; ++k)
+    for (int64_t n = 0; n < N; ++n) t[size_t(n * K + k)] = w[k * N + n];
+  return t;
+}
+
+// Columns [c0, c0 + n) of an (R, ld) matrix, contiguous.
+std::vector<float> col_slice(const float* w, int64_t R, int64_t ld, int64_t c0, int64_t n) {
+  std::vector<float> s(size_t(R * n));
+  for (int64_t r = 0; r < R; ++r) std::memcpy(&s[size_t(r * n)], w + r * ld + c0, sizeof(float) * n);
+  return s;
+}
+
+struct Ctx {
+  g::Graph& G;
+  const ModelFile& m;
+  const ModelConfig& c;
+  int64_t B, T;
+  g::TId semb;  // SiLU(emb), (B, C)
+  const float* w(const std::string& name) const { return m.f32("decoder.net." + name); }
+  // Linear(SiLU(emb)) of an AdaLN: (B, 2 * width) = [scale | shift]
+  g::TId ada_ss(const std::string& p, int64_t width) const {
+    return G.linear(semb, w(p + "emb_layers.1.weight"), 2 * width, w(p + "emb_layers.1.bias"),
+                    k::Act::none, -1, p + "ss");
+  }
+};
+
+// LPA's local branch on one person: ResConv1DBlock(s) of official-models.md.
+//   u = a (padded frames zeroed); h = [AdaLN + SiLU (blocks i > 0)] u; h = conv3(h);
+//   h = AdaLN + SiLU (h); h = conv1(h) + u
+g::TId lpa_local(Ctx& x, const std::string& p, int block, g::TId a, g::TId ss1, g::TId ss2) {
+  const int64_t C = x.c.latent_dim;
+  g::TId u = x.G.zero_padded(a, x.B, x.T, g::IntSlot::valid, p + "zero_padded");
+  g::TId h = u;
+  if (block > 0) h = x.G.adaln(u, ss1, x.T, kAdaEps, true, p + "norm1");
+  h = x.G.conv1d(h, x.B, x.T, x.w(p + "conv1.weight"), C, 3, 1, x.w(p + "conv1.bias"),
+                 k::Act::none, -1, p + "conv1");
+  h = x.G.adaln(h, ss2, x.T, kAdaEps, true, p + "norm2");
+  return x.G.conv1d(h, x.B, x.T, x.w(p + "conv2.weight"), C, 1, 1, x.w(p + "conv2.bias"),
+                    k::Act::none, u, p + "conv2");
+}
+
+// Transformer mixer: h1 = X + MHA(AdaLN(X)), add_zero_attn, key padding over 2*valid rows.
+g::TId mix_transformer(Ctx& x, const std::string& p, g::TId X) {
+  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T, R = x.B * N;
+  g::TId n1 = x.G.adaln(X, x.ada_ss(p + "sa_block.norm.", D), N, kAdaEps, false, p + "sa_block.norm");
+  std::string a = p + "sa_block.attention.";
+  g::TId qkv = x.G.linear(n1, x.w(a + "in_proj_weight"), 3 * D, x.w(a + "in_proj_bias"),
+                          k::Act::none, -1, a + "qkv");
+  k::AttnDesc d;
+  d.B = x.B;
+  d.Nq = d.Nk = N;
+  d.H = x.c.num_heads;
+  d.dh = D / d.H;
+  d.zero_attn = true;
+  g::TId att = x.G.attention(x.G.view(qkv, 0, R, 0, D), x.G.view(qkv, 0, R, D, D),
+                             x.G.view(qkv, 0, R, 2 * D, D), d, g::IntSlot::valid_rows2,
+                             a + "attention");
+  return x.G.linear(att, x.w(a + "out_proj.weight"), D, x.w(a + "out_proj.bias"), k::Act::none, X,
+                    a + "out_proj");
+}
+
+// RWKV-6 time mix (mixers.md): h1 = X + att(AdaLN_att(X)).
+g::TId mix_rwkv(Ctx& x, const std::string& p, g::TId X) {
+  g::Graph& G = x.G;
+  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T, hs = 64;
+  const std::string a = p + "att.";
+  g::TId h = G.adaln(X, x.ada_ss(p + "att_norm.", D), N, kAdaEps, false, p + "att_norm");
+  // xx = shift(x) - x; xxx = x + xx * maa_x; m = tanh(xxx @ maa_w1)  (5 x 32)
+  g::TId sx = G.token_shift(h, x.B, N, hs, x.c.shift, a + "shift");
+  g::TId xx = G.add(sx, h, 1, -1, a + "xx");
+  g::TId xxx = G.mul_col(h, xx, x.w(a + "time_maa_x"), a + "xxx");
+  const int64_t L = x.m.shape("decoder.net." + a + "time_maa_w1")[1] / 5;  // 32
+  g::TId mm = G.linear(xxx, G.own(transposed(x.w(a + "time_maa_w1"), D, 5 * L)), 5 * L, nullptr,
+                       k::Act::tanh, -1, a + "maa_w1");
+  // x_i = x + xx * (maa_i + m_i @ maa_w2[i]),  i = w, k, v, r, g
+  const char* names[5] = {"w", "k", "v", "r", "g"};
+  g::TId xi[5];
+  const float* w2 = x.w(a + "time_maa_w2");
+  for (int i = 0; i < 5; ++i) {
+    std::string nm = a + "maa_" + names[i];
+    g::TId mi = G.linear(G.view(mm, 0, x.B * N, i * L, L), G.own(transposed(w2 + i * L * D, L, D)),
+                         D, x.w(a + "time_maa_" + names[i]), k::Act::none, -1, nm);
+    xi[i] = G.add(h, G.mul_act(xx, mi, k::Act::none, nm + ".xx"), 1, 1, nm + ".x");
+  }
+  g::TId r = G.linear(xi[3], x.w(a + "receptance.weight"), D, nullptr, k::Act::none, -1, a + "r");
+  g::TId kk = G.linear(xi[1], x.w(a + "key.weight"), D, nullptr, k::Act::none, -1, a + "k");
+  g::TId v = G.linear(xi[2], x.w(a + "value.weight"), D, nullptr, k::Act::none, -1, a + "v");
+  g::TId gt = G.linear(xi[4], x.w(a + "gate.weight"), D, nullptr, k::Act::silu, -1, a + "g");
+  // w = time_decay + tanh(xw @ decay_w1) @ decay_w2
+  const int64_t Ld = x.m.shape("decoder.net." + a + "time_decay_w1")[1];
+  g::TId wd = G.linear(xi[0], G.own(transposed(x.w(a + "time_decay_w1"), D, Ld)), Ld, nullptr,
+                       k::Act::tanh, -1, a + "decay_w1");
+  wd = G.linear(wd, G.own(transposed(x.w(a + "time_decay_w2"), Ld, D)), D, x.w(a + "time_decay"),
+                k::Act::none, -1, a + "decay_w2");
+  g::TId y = G.wkv6(r, kk, v, wd, x.w(a + "time_faaaa"), x.B, N, hs, x.c.direction == "bi",
+                    a + "wkv");
+  y = G.groupnorm(y, D / hs, x.w(a + "ln_x.weight"), x.w(a + "ln_x.bias"), 1e-5f, a + "ln_x");
+  y = G.mul_act(y, gt, k::Act::none, a + "gate_mul");
+  return G.linear(y, x.w(a + "output.weight"), D, nullptr, k::Act::none, X, a + "output");
+}
+
+// RWKV channel mix: out = Y + ffn(AdaLN_ffn(Y)).
+g::TId ffn_rwkv(Ctx& x, const std::string& p, g::TId Y) {
+  g::Graph& G = x.G;
+  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T;
+  const std::string f = p + "ffn.";
+  g::TId h = G.adaln(Y, x.ada_ss(p + "ffn_norm.", D), N, kAdaEps, false, p + "ffn_norm");
+  // xk = x * mix_k + xx * (1 - mix_k) = xx + (x - xx) * mix_k
+  g::TId xx = G.token_shift(h, x.B, N, 64, x.c.shift, f + "shift");
+  g::TId d = G.add(h, xx, 1, -1, f + "x_minus_xx");
+  g::TId xk = G.mul_col(xx, d, x.w(f + "spatial_mix_k"), f + "xk");
+  g::TId xr = G.mul_col(xx, d, x.w(f + "spatial_mix_r"), f + "xr");
+  g::TId kk = G.linear(xk, x.w(f + "key.weight"), x.c.ff_size, nullptr, k::Act::relu_sq, -1, f + "key");
+  g::TId kv = G.linear(kk, x.w(f + "value.weight"), D, nullptr, k::Act::none, -1, f + "value");
+  g::TId r = G.linear(xr, x.w(f + "receptance.weight"), D, nullptr, k::Act::none, -1, f + "receptance");
+  return G.add(Y, G.mul_act(kv, r, k::Act::sigmoid, f + "gate"), 1, 1, f + "residual");
+}
+
+// Mamba-1 mixer, bidirectional (or causal): h1 = X + out_proj((y_f + y_b) / 2).
+g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
+  g::Graph& G = x.G;
+  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T, R = x.B * N;
+  const std::string q = p + "mixer.";
+  const auto& ip = x.m.shape("decoder.net." + q + "in_proj.weight");
+  const int64_t di = ip[0] / 2;
+  const int64_t S = x.m.shape("decoder.net." + q + "A_log")[1];
+  const int64_t rank = x.m.shape("decoder.net." + q + "dt_proj.weight")[1];
+  const int64_t Kw = x.m.shape("decoder.net." + q + "conv1d.weight")[2];
+  g::TId h = G.adaln(X, x.ada_ss(p + "mix_norm.", D), N, kAdaEps, false, p + "mix_norm");
+  g::TId uz = G.linear(h, x.w(q + "in_proj.weight"), 2 * di, nullptr, k::Act::none, -1, q + "in_proj");
+  g::TId u = G.view(uz, 0, R, 0, di), z = G.view(uz, 0, R, di, di);
+  const bool bi = x.c.direction == "bi";
+  g::TId y = -1;
+  for (int dir = 0; dir < (bi ? 2 : 1); ++dir) {
+    const std::string sfx = dir ? "_b" : "";
+    const bool rev = dir == 1;
+    g::TId uc = G.dwconv(u, x.B, N, x.w(q + "conv1d" + sfx + ".weight"), Kw,
+                         x.w(q + "conv1d" + sfx + ".bias"), true, rev, q + "conv1d" + sfx);
+    g::TId dbc = G.linear(uc, x.w(q + "x_proj" + sfx + ".weight"), rank + 2 * S, nullptr,
+                          k::Act::none, -1, q + "x_proj" + sfx);
+    g::TId delta = G.linear(G.view(dbc, 0, R, 0, rank), x.w(q + "dt_proj" + sfx + ".weight"), di,
+                            nullptr, k::Act::none, -1, q + "dt_proj" + sfx);
+    const float* alog = x.w(q + (dir ? "A_b_log" : "A_log"));
+    std::vector<float> A(size_t(di * S));
+    for (size_t i = 0; i < A.size(); ++i) A[i] = -std::exp(alog[i]);
+    y = G.scan(uc, delta, G.view(dbc, 0, R, rank, S), G.view(dbc, 0, R, rank + S, S), z,
+               x.w(q + "dt_proj" + sfx + ".bias"), G.own(std::move(A)), x.w(q + (dir ? "D_b" : "D")),
+               x.B, N, rev, y, q + "scan" + sfx);
+  }
+  // (y_f + y_b) / 2 folded into the projection: 0.5 * W is exact in floating point.
+  const float* wo = x.w(q + "out_proj.weight");
+  std::vector<float> half(wo, wo + D * di);
+  if (bi)
+    for (float& v : half) v *= 0.5f;
+  return G.linear(y, G.own(std::move(half)), D, nullptr, k::Act::none, X, q + "out_proj");
+}
+
+// Transformer FFN: out = Y + linear2(gelu(linear1(AdaLN(Y)))).
+g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, int64_t rows_per_item,
+                       int64_t width) {
+  const std::string f = p + "ffn.";
+  g::TId h = x.G.adaln(Y, x.ada_ss(f + "norm.", width), rows_per_item, kAdaEps, false, f + "norm");
+  h = x.G.linear(h, x.w(f + "linear1.weight"), x.c.ff_size, x.w(f + "linear1.bias"), k::Act::gelu,
+                 -1, f + "linear1");
+  return x.G.linear(h, x.w(f + "linear2.weight"), width, x.w(f + "linear2.bias"), k::Act::none, Y,
+                    f + "linear2");
+}
+
+}  // namespace
+
+// TIMotion block i on (a, b):
+//   X = interleave(a, b); h1 = mixer(X) (residual inside)
+//   LPA: g = split_sum(h1); l = local(a), local(b); f = linear(cat(g, l)); Y = interleave(f)
+//   out = Y + FFN(AdaLN(Y)); (a', b') = split_sum(out)
+void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
+  const ModelFile& m = *model_;
+  const ModelConfig& c = m.config();
+  Ctx x{G, m, c, B_, T_, semb};
+  const int64_t C = C_, BT = B_ * T_;
+  for (int64_t i = 0; i < c.num_layers; ++i) {
+    const std::string p = "blocks." + std::to_string(i) + ".";
+    g::TId X = G.interleave(a, b, B_, T_, p + "interleave");
+    g::TId h1 = c.mixer == "rwkv"    ? mix_rwkv(x, p, X)
+                : c.mixer == "mamba" ? mix_mamba(x, p, X)
+                                     : mix_transformer(x, p, X);
+    g::TId Y = h1;
+    if (c.lpa) {
+      g::TId gs = G.split_sum(h1, B_, T_, p + "lpa.global");
+      const std::string cp = p + "conv.blocks.0.";
+      g::TId ss1 = i > 0 ? x.ada_ss(cp + "norm1.", C) : -1;
+      g::TId ss2 = x.ada_ss(cp + "norm2.", C);
+      g::TId la = lpa_local(x, cp, int(i), a, ss1, ss2);
+      g::TId lb = lpa_local(x, cp, int(i), b, ss1, ss2);
+      const float* wl = x.w(p + "linear.weight");  // (C, 2C): [global | local]
+      const float* wg = G.own(col_slice(wl, C, 2 * C, 0, C));
+      const float* wloc = G.own(col_slice(wl, C, 2 * C, C, C));
+      g::TId f[2];
+      for (int s = 0; s < 2; ++s) {
+        std::string nm = p + (s ? "lpa.f_b" : "lpa.f_a");
+        g::TId gp = G.view(gs, s * BT, BT, 0, C);
+        f[s] = G.linear(gp, wg, C, x.w(p + "linear.bias"), k::Act::none, -1, nm + ".global");
+        f[s] = G.linear(s ? lb : la, wloc, C, nullptr, k::Act::none, f[s], nm + ".local");
+      }
+      Y = G.interleave(f[0], f[1], B_, T_, p + "lpa.interleave");
+    }
+    g::TId out = c.mixer == "rwkv" ? ffn_rwkv(x, p, Y) : ffn_transformer(x, p, Y, 2 * T_, 2 * C);
+    g::TId ab = G.split_sum(out, B_, T_, p + "split_sum");
+    a = G.view(ab, 0, BT, 0, C);
+    b = G.view(ab, BT, BT, 0, C);
+  }
+}
+
+// InterGen block (separate modeling), weights shared by both persons:
+//   h1 = x + SA(AdaLN(x)); h2 = h1 + CA(AdaLN(h1), AdaLN_xf(y)); out = h2 + FFN(AdaLN(h2))
+//   a' = block(a, b), b' = block(b, a)
+void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
+  const ModelFile& m = *model_;
+  const ModelConfig& c = m.config();
+  Ctx x{G, m, c, B_, T_, semb};
+  const int64_t C = C_, BT = B_ * T_;
+  k::AttnDesc d;
+  d.B = B_;
+  d.Nq = d.Nk = T_;
+  d.H = c.num_heads;
+  d.dh = C / d.H;
+  d.zero_attn = true;
+  for (int64_t i = 0; i < c.num_layers; ++i) {
+    const std::string p = "blocks." + std::to_string(i) + ".";
+    const std::string sa = p + "sa_block.", ca = p + "ca_block.";
+    g::TId ss_sa = x.ada_ss(sa + "norm.", C), ss_ca = x.ada_ss(ca + "norm.", C),
+           ss_xf = x.ada_ss(ca + "xf_norm.", C);
+    // K, V of the cross-attention come from each person's own block input, normalized by
+    // xf_norm: computed once per person and read by the partner's block.
+    const float* ca_w = x.w(ca + "attention.in_proj_weight");
+    const float* ca_b = x.w(ca + "attention.in_proj_bias");
+    g::TId kv[2];
+    g::TId in[2] = {a, b};
+    for (int s = 0; s < 2; ++s) {
+      std::string nm = ca + (s ? "kv_b" : "kv_a");
+      g::TId ny = G.adaln(in[s], ss_xf, T_, kAdaEps, false, nm + ".xf_norm");
+      kv[s] = G.linear(ny, ca_w + C * C, 2 * C, ca_b + C, k::Act::none, -1, nm);
+    }
+    g::TId out[2];
+    for (int s = 0; s < 2; ++s) {
+      std::string who = s ? "b." : "a.";
+      g::TId xs = in[s];
+      g::TId n1 = G.adaln(xs, ss_sa, T_, kAdaEps, false, sa + who + "norm");
+      g::TId qkv = G.linear(n1, x.w(sa + "attention.in_proj_weight"), 3 * C,
+                            x.w(sa + "attention.in_proj_bias"), k::Act::none, -1, sa + who + "qkv");
+      g::TId att = G.attention(G.view(qkv, 0, BT, 0, C), G.view(qkv, 0, BT, C, C),
+                               G.view(qkv, 0, BT, 2 * C, C), d, g::IntSlot::valid,
+                               sa + who + "attention");
+      g::TId h1 = G.linear(att, x.w(sa + "attention.out_proj.weight"), C,
+                           x.w(sa + "attention.out_proj.bias"), k::Act::none, xs, sa + who + "out_proj");
+      g::TId nq = G.adaln(h1, ss_ca, T_, kAdaEps, false, ca + who + "norm");
+      g::TId q = G.linear(nq, ca_w, C, ca_b, k::Act::none, -1, ca + who + "q");
+      g::TId o = kv[1 - s];
+      g::TId att2 = G.attention(q, G.view(o, 0, BT, 0, C), G.view(o, 0, BT, C, C), d,
+                                g::IntSlot::valid, ca + who + "attention");
+      g::TId h2 = G.linear(att2, x.w(ca + "attention.out_proj.weight"), C,
+                           x.w(ca + "attention.out_proj.bias"), k::Act::none, h1, ca + who + "out_proj");
+      out[s] = ffn_transformer(x, p + who, h2, T_, C);
+    }
+    a = out[0];
+    b = out[1];
+  }
+}
+
+Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
+                   const g::CompileOptions& opt)
+    : model_(std::move(model)), B_(B), T_(T) {
+  const ModelFile& m = *model_;
+  const ModelConfig& c = m.config();
+  C_ = c.latent_dim;
+  P_ = c.motion_dim;
+  if (T < 1 || T > c.max_len) throw Error("frames must be 1 to " + std::to_string(c.max_len));
+  const int64_t C = C_, BT = B_ * T_;
+  auto w = [&](const std::string& n) { return m.f32("decoder.net." + n); };
+  auto G = std::make_shared<g::Graph>();
+  x_ = G->input("x", BT, 2 * P_);
+  temb_ = G->input("pe[t]", B_, C);
+  cond_ = G->input("cond", B_, c.clip_width);
+  // emb = time_embed(pe[t]) + text_embed(cond)
+  g::TId te = G->linear(temb_, w("embed_timestep.time_embed.0.weight"), C,
+                        w("embed_timestep.time_embed.0.bias"), k::Act::silu, -1, "time_embed.0");
+  te = G->linear(te, w("embed_timestep.time_embed.2.weight"), C,
+                 w("embed_timestep.time_embed.2.bias"), k::Act::none, -1, "time_embed.2");
+  g::TId emb = G->linear(cond_, w("text_embed.weight"), C, w("text_embed.bias"), k::Act::none, te,
+                         "text_embed");
+  g::TId semb = G->act(emb, k::Act::silu, "silu(emb)");
+  // a = motion_embed(x[..., :262]) + pe[:T], b likewise (shared weights)
+  pe_ = w("sequence_pos_encoder.pe");
+  std::vector<float> pe(size_t(BT * C));
+  for (int64_t bb = 0; bb < B_; ++bb)
+    std::memcpy(&pe[size_t(bb * T_ * C)], pe_, sizeof(float) * T_ * C);
+  g::TId pet = G->constant("pe[:T]", std::move(pe), BT, C);
+  g::TId a = G->linear(G->view(x_, 0, BT, 0, P_), w("motion_embed.weight"), C,
+                       w("motion_embed.bias"), k::Act::none, pet, "motion_embed.a");
+  g::TId b = G->linear(G->view(x_, 0, BT, P_, P_), w("motion_embed.weight"), C,
+                       w("motion_embed.bias"), k::Act::none, pet, "motion_embed.b");
+  if (c.arch == "intergen") build_intergen(*G, a, b, semb);
+  else build_timotion(*G, a, b, semb);
+  out_a_ = G->linear(a, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.a");
+  out_b_ = G->linear(b, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.b");
+  G->mark_output(out_a_);
+  G->mark_output(out_b_);
+  pe_ = w("embed_timestep.sequence_pos_encoder.pe");
+  prog_ = std::make_unique<g::Program>(G, opt);
+  valid_.assign(size_t(B_), int32_t(T_));
+  valid2_.assign(size_t(B_), int32_t(2 * T_));
+  set_lengths(nullptr);
+}
+
+float* Denoiser::x() { return prog_->data(x_); }
+float* Denoiser::cond() { return prog_->data(cond_); }
+
+void Denoiser::set_timesteps(const int32_t* t) {
+  float* dst = prog_->data(temb_);
+  for (int64_t b = 0; b < B_; ++b) {
+    if (t[b] < 0 || t[b] >= model_->config().max_len) throw Error("timestep out of range");
+    std::memcpy(dst + b * C_, pe_ + int64_t(t[b]) * C_, sizeof(float) * C_);
+  }
+}
+
+void Denoiser::set_lengths(const int32_t* valid) {
+  for (int64_t b = 0; b < B_; ++b) {
+    int32_t v = valid ? valid[b] : int32_t(T_);
+    if (v < 1 || v > T_) throw Error("valid length out of range");
+    valid_[size_t(b)] = v;
+    valid2_[size_t(b)] = 2 * v;
+  }
+  prog_->set_ints(g::IntSlot::valid, valid_.data(), valid_.size());
+  prog_->set_ints(g::IntSlot::valid_rows2, valid2_.data(), valid2_.size());
+}
+
+void Denoiser::run() { prog_->run(); }
+
+const float* Denoiser::out(int p) { return prog_->data(p ? out_b_ : out_a_); }
+
+void Denoiser::read(float* dst) {
+  const float* oa = out(0);
+  const float* ob = out(1);
+  for (int64_t r = 0; r < B_ * T_; ++r) {
+    std::memcpy(dst + r * 2 * P_, oa + r * P_, sizeof(float) * P_);
+    std::memcpy(dst + r * 2 * P_ + P_, ob + r * P_, sizeof(float) * P_);
+  }
+}
+
+}  // namespace tmo

@@ -1,0 +1,103 @@
+// timotion bench: one full sample and one network call, timed; GFLOP/s, peak memory, and the
+// heap allocations made inside the sampling loop (must be 0).
+#include <sys/resource.h>
+
+#include <chrono>
+#include <cstdio>
+#include <omp.h>
+
+#include "diffusion/rng.h"
+#include "diffusion/sampler.h"
+#include "kernels/error.h"
+#include "tools/cli/alloc_count.h"
+#include "tools/cli/commands.h"
+#include "tools/cli/common.h"
+
+namespace tmo::cli {
+
+static double now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+void add_bench(CLI::App& app) {
+  auto* sub = app.add_subcommand("bench", "time one full sample (ddim + CFG) and one network call");
+  static std::string model, preset, precision = "fp32";
+  static int frames = 210, steps = 50, threads = 0;
+  static bool json = false, profile = false;
+  auto* om = sub->add_option("--model", model, "model file");
+  auto* op = sub->add_option("--preset", preset, "a synthetic preset instead (transformer, rwkv, mamba, intergen, tiny-*)");
+  om->excludes(op);
+  sub->add_option("--frames", frames, "frames")->capture_default_str();
+  sub->add_option("--steps", steps, "DDIM steps")->capture_default_str();
+  sub->add_option("--threads", threads, "threads (default: all cores)");
+  sub->add_option("--precision", precision, "fp32 | bf16")->capture_default_str();
+  sub->add_flag("--json", json, "one JSON object on stdout");
+  sub->add_flag("--profile", profile, "per-op time table of the sampling run (stderr)");
+  sub->callback([] {
+    set_threads(threads);
+    if (frames < 1 || frames > 1000) throw Error("--frames must be 1 to 1000");
+    diff::ddim_timesteps(steps);
+    if (model.empty() && preset.empty()) throw Error("give --model M or --preset NAME");
+    auto m = model.empty() ? load_preset(preset, 0) : load_model(model);
+    const int64_t T = frames, F = 2 * m->config().motion_dim, W = m->config().clip_width;
+    auto opt = compile_options(precision, profile);
+    double t0 = now_s();
+    diff::Sampler s(m, 1, T, steps, true, opt);
+    double compile_s = now_s() - t0;
+    std::vector<float> cond(size_t(W)), x(size_t(T * F)), out(x.size());
+    diff::Rng rng(1);
+    rng.normal(cond.data(), W);
+    rng.normal(x.data(), int64_t(x.size()));
+    // one network call (after a warm-up call)
+    s.predict_x0(x.data(), 500, 3.5, out.data());
+    t0 = now_s();
+    s.predict_x0(x.data(), 500, 3.5, out.data());
+    double call_s = now_s() - t0;
+    s.net().program().reset_stats();
+    diff::SampleOptions so;
+    so.progress = [](int, int) { return true; };
+    alloc::reset();
+    alloc::enable(true);
+    t0 = now_s();
+    s.sample(cond.data(), x.data(), out.data(), so);
+    double sample_s = now_s() - t0;
+    alloc::enable(false);
+    uint64_t allocs = alloc::count();
+    double flops = s.net().program().flops_per_run() * steps;
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    const long long rss = (long long)ru.ru_maxrss * 1024;
+    const int nthreads = omp_get_max_threads();
+    const std::string src = model.empty() ? "preset:" + preset : model;
+    if (profile) print_profile(s.net().program(), sample_s, steps);
+    if (json) {
+      std::printf(
+          "{\"model\": \"%s\", \"arch\": \"%s\", \"mixer\": \"%s\", \"seconds_per_sample\": %.4f, "
+          "\"seconds_per_call\": %.5f, \"gflops_per_second\": %.2f, \"gflop_per_sample\": %.2f, "
+          "\"peak_rss_bytes\": %lld, \"allocations_in_loop\": %llu, \"allocation_hooks\": %s, "
+          "\"arena_bytes\": %zu, \"naive_bytes\": %zu, \"compile_seconds\": %.3f, \"threads\": %d, "
+          "\"precision\": \"%s\", \"frames\": %d, \"steps\": %d}\n",
+          src.c_str(), m->config().arch.c_str(), m->config().mixer.c_str(), sample_s, call_s,
+          flops / sample_s * 1e-9, flops * 1e-9, rss, (unsigned long long)allocs,
+          alloc::hooks_active() ? "true" : "false", s.net().program().arena_bytes(),
+          s.net().program().naive_bytes(), compile_s, nthreads, precision.c_str(), frames, steps);
+    } else {
+      std::printf("model            %s (%s, %s)\n", src.c_str(), m->config().arch.c_str(),
+                  m->config().mixer.c_str());
+      std::printf("frames, steps    %d, %d (CFG: network batch 2)\n", frames, steps);
+      std::printf("threads          %d, precision %s\n", nthreads, precision.c_str());
+      std::printf("one sample       %.3f s   (%.1f GFLOP, %.1f GFLOP/s)\n", sample_s, flops * 1e-9,
+                  flops / sample_s * 1e-9);
+      std::printf("one network call %.4f s\n", call_s);
+      std::printf("compile          %.3f s\n", compile_s);
+      std::printf("arena            %.1f MiB (naive sum %.1f MiB)\n",
+                  s.net().program().arena_bytes() / 1048576.0,
+                  s.net().program().naive_bytes() / 1048576.0);
+      std::printf("peak RSS         %.1f MiB\n", rss / 1048576.0);
+      std::printf("allocations in sampling loop: %llu%s\n", (unsigned long long)allocs,
+                  alloc::hooks_active() ? "" : " (hooks off in this build)");
+    }
+  });
+}
+
+}  // namespace tmo::cli

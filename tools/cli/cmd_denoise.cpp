@@ -1,0 +1,66 @@
+// timotion denoise: one network call (x0 prediction), optionally CFG-combined.
+#include <cstdio>
+#include <cstring>
+
+#include "kernels/error.h"
+#include "models/denoiser.h"
+#include "tools/cli/commands.h"
+#include "tools/cli/common.h"
+
+namespace tmo::cli {
+
+void add_denoise(CLI::App& app) {
+  auto* sub = app.add_subcommand("denoise", "one denoiser call: x0 = net(x, t, cond), (B, T, 524)");
+  static std::string model, xs, ts, cs, out, precision = "fp32";
+  static double cfg = -1;
+  static int threads = 0;
+  sub->add_option("--model", model, "model file; default: the embedded synthetic one");
+  sub->add_option("--x", xs, "noisy motion, (B, T, 524) float32 .npy")->required();
+  sub->add_option("--t", ts, "timesteps, (B) int32 .npy, original scale 0..999")->required();
+  sub->add_option("--cond", cs, "text conditions, (B, 768) float32 .npy")->required();
+  sub->add_option("--cfg", cfg, "CFG weight s: s*net(x,t,cond) + (1-s)*net(x,t,0)");
+  sub->add_option("--out", out, "output .npy (B, T, 524)")->required();
+  sub->add_option("--threads", threads, "threads (default: all cores)");
+  sub->add_option("--precision", precision, "fp32 | bf16 matrix products")->capture_default_str();
+  sub->callback([] {
+    set_threads(threads);
+    check_writable(out, "--out");
+    auto m = load_model(model);
+    const int64_t F = 2 * m->config().motion_dim;
+    NpyArray x = read_f32(xs, {-1, -1, F}, "--x");
+    require_finite(x, "--x " + xs);
+    const int64_t B = x.shape[0], T = x.shape[1];
+    NpyArray t = read_npy(ts);
+    if (!t.is_int || t.shape.size() != 1 || t.shape[0] != B)
+      throw Error("--t " + ts + ": expected " + std::to_string(B) + " integer timesteps, got " +
+                  t.shape_str());
+    for (int32_t v : t.i32)
+      if (v < 0 || v >= m->config().train_steps)
+        throw Error("--t " + ts + ": timestep " + std::to_string(v) + " outside 0..999");
+    NpyArray c = read_f32(cs, {B, m->config().clip_width}, "--cond");
+    require_finite(c, "--cond " + cs);
+    const bool use_cfg = cfg >= 0;
+    const int64_t nb = use_cfg ? 2 * B : B, W = m->config().clip_width;
+    Denoiser net(m, nb, T, compile_options(precision, false));
+    const size_t n = size_t(B * T * F);
+    std::memcpy(net.x(), x.f32.data(), n * sizeof(float));
+    std::vector<int32_t> tt(size_t(nb));
+    for (int64_t b = 0; b < nb; ++b) tt[size_t(b)] = t.i32[size_t(b % B)];
+    std::memcpy(net.cond(), c.f32.data(), size_t(B * W) * sizeof(float));
+    if (use_cfg) {
+      std::memcpy(net.x() + n, x.f32.data(), n * sizeof(float));
+      std::memset(net.cond() + B * W, 0, size_t(B * W) * sizeof(float));
+    }
+    net.set_timesteps(tt.data());
+    net.run();
+    std::vector<float> y(size_t(nb * T * F));
+    net.read(y.data());
+    if (use_cfg) {
+      const float s = float(cfg), r = float(1.0 - cfg);
+      for (size_t i = 0; i < n; ++i) y[i] = s * y[i] + r * y[n + i];
+    }
+    write_npy(out, y.data(), {B, T, F});
+  });
+}
+
+}  // namespace tmo::cli

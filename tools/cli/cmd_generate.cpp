@@ -1,0 +1,204 @@
+// timotion generate / inbetween: text -> two-person motion with DDIM + CFG.
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+
+#include "diffusion/rng.h"
+#include "diffusion/sampler.h"
+#include "kernels/error.h"
+#include "models/text_encoder.h"
+#include "tools/cli/commands.h"
+#include "tools/cli/common.h"
+#include "tools/cli/motion_out.h"
+
+namespace tmo::cli {
+
+namespace {
+
+struct GenArgs {
+  std::string model, noise, cond, out, joints, html, precision = "fp32", dot, motion;
+  std::vector<std::string> texts;
+  int frames = 0, steps = 50, threads = 0;
+  uint64_t seed = 0;
+  double cfg = -1, eta = 0, ratio = 0.1;
+  bool raw = false, profile = false;
+};
+
+void add_common(CLI::App* sub, GenArgs& a) {
+  sub->add_option("--model", a.model, "model file; default: the embedded synthetic one");
+  sub->add_option("--steps", a.steps, "DDIM steps (the official \"ddimK\" schedule)")
+      ->capture_default_str();
+  sub->add_option("--cfg", a.cfg, "classifier-free guidance weight (default: the model's, 3.5)");
+  sub->add_option("--eta", a.eta, "DDIM eta (0: deterministic)")->capture_default_str();
+  sub->add_option("--seed", a.seed, "seed of the noise generator")->capture_default_str();
+  sub->add_option("--threads", a.threads, "threads (default: all cores)");
+  sub->add_option("--precision", a.precision, "fp32 | bf16 matrix products")->capture_default_str();
+  sub->add_option("--out", a.out, "output .npy")->required();
+  sub->add_option("--joints", a.joints, "also write joint positions (B, 2, T, 22, 3) .npy");
+  sub->add_option("--html", a.html, "also write a self-contained 3-D viewer of the first pair");
+  sub->add_flag("--profile", a.profile, "print where the time went (per op kind)");
+  sub->add_option("--dot", a.dot, "write the compiled denoiser graph as Graphviz DOT");
+}
+
+void check_common(const GenArgs& a) {
+  if (a.cfg < 0 && a.cfg != -1) throw Error("--cfg must be 0 or more");
+  if (a.eta < 0) throw Error("--eta must be 0 or more");
+  diff::ddim_timesteps(a.steps);  // rejects a count the official rule cannot make
+  check_writable(a.out, "--out");
+  check_writable(a.joints, "--joints");
+  check_writable(a.html, "--html");
+  check_writable(a.dot, "--dot");
+}
+
+// Writes --out (normalized when raw, else denormalized (B, T, 2, 262)), --joints, --html.
+void write_outputs(const GenArgs& a, const ModelFile& m, std::vector<float> x, int64_t B, int64_t T,
+                   const std::string& title) {
+  const int64_t P = m.config().motion_dim;
+  if (a.raw) {
+    write_npy(a.out, x.data(), {B, T, 2 * P});
+    std::fprintf(stderr, "wrote %s: normalized sample (%lld, %lld, %lld)\n", a.out.c_str(),
+                 (long long)B, (long long)T, (long long)(2 * P));
+  }
+  denormalize(x, m.mean(), m.std());
+  if (!a.raw) {
+    write_npy(a.out, x.data(), {B, T, 2, P});
+    std::fprintf(stderr, "wrote %s: motion (%lld, %lld, 2, %lld)\n", a.out.c_str(), (long long)B,
+                 (long long)T, (long long)P);
+  }
+  if (!a.joints.empty() || !a.html.empty()) {
+    std::vector<float> j = joints(x, B, T);
+    if (!a.joints.empty()) {
+      write_npy(a.joints, j.data(), {B, 2, T, 22, 3});
+      std::fprintf(stderr, "wrote %s: joints (%lld, 2, %lld, 22, 3)\n", a.joints.c_str(),
+                   (long long)B, (long long)T);
+    }
+    if (!a.html.empty()) {
+      std::string page = viewer_html(j, B, T, 0, title);
+      write_file_atomic(a.html, page.data(), page.size());
+      std::fprintf(stderr, "wrote %s: 3-D viewer\n", a.html.c_str());
+    }
+  }
+}
+
+double now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+void run_sampler(const GenArgs& a, std::shared_ptr<const ModelFile> m, const std::vector<float>& cond,
+                 std::vector<float>& x, int64_t B, int64_t T, const float* gt,
+                 const std::string& title) {
+  const double cfg = a.cfg < 0 ? m->config().default_cfg : a.cfg;
+  auto opt = compile_options(a.precision, a.profile);
+  diff::Sampler s(m, B, T, a.steps, cfg != 1.0, opt);
+  if (!a.dot.empty()) {
+    std::string d = s.net().program().dot();
+    write_file_atomic(a.dot, d.data(), d.size());
+  }
+  diff::SampleOptions so;
+  so.cfg = cfg;
+  so.eta = a.eta;
+  so.seed = a.seed;
+  so.inbetween_gt = gt;
+  so.inbetween_ratio = a.ratio;
+  Progress bar(gt ? "inbetween" : "sampling");
+  so.progress = [&bar](int d, int n) { return bar(d, n); };
+  std::vector<float> out(x.size());
+  double t0 = now();
+  s.sample(cond.data(), x.data(), out.data(), so);
+  double el = now() - t0;
+  std::fprintf(stderr, "%s: %lld x %lld frames, %d steps, cfg %.2f in %.2f s\n", title.c_str(),
+               (long long)B, (long long)T, a.steps, cfg, el);
+  if (a.profile) print_profile(s.net().program(), el, a.steps);
+  x = std::move(out);
+}
+
+}  // namespace
+
+void add_generate(CLI::App& app) {
+  auto* sub = app.add_subcommand("generate", "text -> two-person motion (DDIM + CFG)");
+  static GenArgs a;
+  add_common(sub, a);
+  sub->add_option("--text", a.texts, "a prompt (repeat for a batch)");
+  sub->add_option("--frames", a.frames, "frames per motion, 1 to 1000 (default 210; 30 fps)");
+  sub->add_option("--noise", a.noise, "initial noise (B, T, 524) .npy: sets B and T");
+  sub->add_option("--cond", a.cond, "text conditions (B, 768) .npy instead of --text");
+  sub->add_flag("--raw", a.raw, "write the normalized (B, T, 524) sample as the sampler returns it");
+  sub->callback([] {
+    set_threads(a.threads);
+    check_common(a);
+    if (a.frames != 0 && (a.frames < 1 || a.frames > 1000))
+      throw Error("--frames must be 1 to 1000, not " + std::to_string(a.frames));
+    if (a.texts.empty() && a.cond.empty()) throw Error("give --text (one or more) or --cond");
+    if (!a.texts.empty() && !a.cond.empty()) throw Error("give --text or --cond, not both");
+    auto m = load_model(a.model);
+    const ModelConfig& c = m->config();
+    const int64_t F = 2 * c.motion_dim, W = c.clip_width;
+    int64_t B = int64_t(a.texts.size());
+    std::vector<float> cond;
+    if (!a.cond.empty()) {
+      NpyArray ca = read_f32(a.cond, {-1, W}, "--cond");
+      require_finite(ca, "--cond " + a.cond);
+      B = ca.shape[0];
+      cond = std::move(ca.f32);
+    }
+    int64_t T = a.frames ? a.frames : c.default_frames;
+    std::vector<float> x;
+    if (!a.noise.empty()) {
+      NpyArray na = read_f32(a.noise, {-1, -1, F}, "--noise");
+      require_finite(na, "--noise " + a.noise);
+      if (na.shape[0] != B)
+        throw Error("--noise " + a.noise + " has " + std::to_string(na.shape[0]) +
+                    " motions but there are " + std::to_string(B) + " prompts");
+      if (a.frames && na.shape[1] != a.frames)
+        throw Error("--noise has " + std::to_string(na.shape[1]) + " frames, --frames says " +
+                    std::to_string(a.frames));
+      T = na.shape[1];
+      if (T > 1000) throw Error("--noise: at most 1000 frames");
+      x = std::move(na.f32);
+    } else {
+      x.resize(size_t(B * T * F));
+      diff::Rng(a.seed).normal(x.data(), int64_t(x.size()));
+    }
+    if (cond.empty()) {
+      TextEncoder enc(m, B);
+      cond = enc.encode(a.texts);
+    }
+    std::string title = a.texts.empty() ? "motion" : a.texts[0];
+    run_sampler(a, m, cond, x, B, T, nullptr, title);
+    write_outputs(a, *m, std::move(x), B, T, title);
+  });
+}
+
+void add_inbetween(CLI::App& app) {
+  auto* sub = app.add_subcommand(
+      "inbetween", "motion in-betweening (paper, Algorithm 1): keep both ends of a motion, fill the middle");
+  static GenArgs a;
+  add_common(sub, a);
+  sub->add_option("--text", a.texts, "the prompt")->required();
+  sub->add_option("--motion", a.motion, "ground-truth motion (T, 2, 262) .npy, denormalized")->required();
+  sub->add_option("--ratio", a.ratio, "fraction of frames fixed at each end")->capture_default_str();
+  sub->add_flag("--raw", a.raw, "write the normalized (1, T, 524) sample");
+  sub->callback([] {
+    set_threads(a.threads);
+    check_common(a);
+    if (a.texts.size() != 1) throw Error("inbetween takes one --text");
+    if (!(a.ratio >= 0 && a.ratio < 0.5)) throw Error("--ratio must be in [0, 0.5)");
+    auto m = load_model(a.model);
+    const int64_t P = m->config().motion_dim;
+    NpyArray g = read_f32(a.motion, {-1, 2, P}, "--motion");
+    require_finite(g, "--motion " + a.motion);
+    const int64_t T = g.shape[0];
+    if (T > 1000) throw Error("--motion: at most 1000 frames");
+    std::vector<float> gt = std::move(g.f32);
+    normalize(gt, m->mean(), m->std());
+    std::vector<float> x(gt.size());
+    diff::Rng(a.seed ^ 0x5bd1e995ull).normal(x.data(), int64_t(x.size()));
+    TextEncoder enc(m, 1);
+    std::vector<float> cond = enc.encode(a.texts);
+    run_sampler(a, m, cond, x, 1, T, gt.data(), a.texts[0]);
+    write_outputs(a, *m, std::move(x), 1, T, a.texts[0]);
+  });
+}
+
+}  // namespace tmo::cli
