@@ -85,6 +85,7 @@ std::string temp_dir() {
   std::lock_guard<std::mutex> lock(mu);
   static bool registered = false;
   if (!registered) {
+    temp_dirs();  // construct the list before registering: it must outlive cleanup_temps
     std::atexit(cleanup_temps);
     registered = true;
   }

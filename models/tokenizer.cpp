@@ -1,0 +1,230 @@
+#include "models/tokenizer.h"
+
+#include <zlib.h>
+
+#include <climits>
+
+#include "kernels/error.h"
+#include "models/text_clean.h"
+
+namespace tmo {
+
+namespace {
+
+// GPT-2's bytes_to_unicode as CLIP builds it: the printable bytes ! .. ~, ¡ .. ¬, ® .. ÿ keep
+// their code point; the other 68 bytes, in increasing order, get U+0100, U+0101, ...
+// Vocabulary id k < 256 is the k-th byte of that order (printable ones first).
+struct ByteSymbols {
+  uint8_t byte[256];     // id -> byte
+  char32_t symbol[256];  // id -> code point
+  ByteSymbols() {
+    int k = 0;
+    auto printable = [](int b) {
+      return (b >= 33 && b <= 126) || (b >= 161 && b <= 172) || b >= 174;
+    };
+    for (int b = 0; b < 256; ++b)
+      if (printable(b)) byte[k] = uint8_t(b), symbol[k++] = char32_t(b);
+    int n = 0;
+    for (int b = 0; b < 256; ++b)
+      if (!printable(b)) byte[k] = uint8_t(b), symbol[k++] = char32_t(256 + n++);
+  }
+};
+const ByteSymbols& byte_symbols() {
+  static const ByteSymbols s;
+  return s;
+}
+
+uint64_t pair_key(int32_t a, int32_t b) { return uint64_t(uint32_t(a)) << 32 | uint32_t(b); }
+
+// Pattern letters are ASCII; with IGNORECASE a text character c matches letter a when c is a
+// or a case variant of it: its uppercase, or U+017F ſ for 's' (U+212A K for 'k' is not needed).
+bool eq_ci(char32_t c, char a) {
+  if (c == char32_t(a)) return true;
+  if (a >= 'a' && a <= 'z') return c == char32_t(a - 32) || (a == 's' && c == 0x17F);
+  return false;
+}
+bool lit_ci(const std::u32string& t, size_t i, const char* lit) {
+  for (; *lit; ++lit, ++i)
+    if (i >= t.size() || !eq_ci(t[i], *lit)) return false;
+  return true;
+}
+
+// Length of the match of CLIP's pattern at t[i] (0: none, t[i] is whitespace). Alternatives in
+// order, the first that matches wins (as Python's regex):
+//   <\|startoftext\|> | <\|endoftext\|> | 's|'t|'re|'ve|'m|'ll|'d | [\p{L}]+ | [\p{N}]
+//   | [^\s\p{L}\p{N}]+
+size_t match_piece(const std::u32string& t, size_t i) {
+  static const char* const lits[] = {
+      "<|startoftext|>", "<|endoftext|>", "'s", "'t", "'re", "'ve", "'m", "'ll", "'d"};
+  for (const char* l : lits)
+    if (lit_ci(t, i, l)) return std::char_traits<char>::length(l);
+  using namespace text;
+  size_t j = i;
+  if (is_letter(t[i])) {
+    while (j < t.size() && is_letter(t[j])) ++j;
+    return j - i;
+  }
+  if (is_number(t[i])) return 1;
+  auto other = [](char32_t c) { return !is_white_space(c) && !is_letter(c) && !is_number(c); };
+  while (j < t.size() && other(t[j])) ++j;
+  return j - i;
+}
+
+}  // namespace
+
+Tokenizer::Tokenizer(const std::string& merges) {
+  const ByteSymbols& bs = byte_symbols();
+  // encoder: symbol string -> id, as CLIP's dict(zip(vocab, range(len(vocab)))) (a later
+  // duplicate would win)
+  std::unordered_map<std::string, int32_t> encoder;
+  for (int k = 0; k < 256; ++k) {
+    byte_id_[bs.byte[k]] = k;
+    std::string s;
+    text::append_utf8(s, bs.symbol[k]);
+    encoder[s] = k;
+    encoder[s + "</w>"] = 256 + k;
+  }
+  std::vector<std::pair<std::string, std::string>> pairs;
+  for (size_t pos = 0, line = 1; pos < merges.size(); ++line) {
+    size_t end = merges.find('\n', pos);
+    if (end == std::string::npos) end = merges.size();
+    std::string l = merges.substr(pos, end - pos);
+    pos = end + 1;
+    size_t sp = l.find(' ');
+    if (sp == 0 || sp == std::string::npos || sp + 1 == l.size() ||
+        l.find(' ', sp + 1) != std::string::npos)
+      throw Error("BPE merges line " + std::to_string(line) + " is not two symbols 'a b': '" + l +
+                  "'");
+    pairs.emplace_back(l.substr(0, sp), l.substr(sp + 1));
+    if (pairs.size() > size_t(INT32_MAX - 520)) throw Error("too many BPE merges");
+    encoder[pairs.back().first + pairs.back().second] = int32_t(511 + pairs.size());
+  }
+  sot_ = int32_t(512 + pairs.size());
+  merge_rank_.reserve(pairs.size());
+  for (size_t r = 0; r < pairs.size(); ++r) {
+    auto a = encoder.find(pairs[r].first), b = encoder.find(pairs[r].second);
+    if (a == encoder.end() || b == encoder.end())
+      throw Error("BPE merges line " + std::to_string(r + 1) + ": '" +
+                  (a == encoder.end() ? pairs[r].first : pairs[r].second) +
+                  "' is not a vocabulary symbol");
+    const int32_t merged = encoder.at(pairs[r].first + pairs[r].second);
+    merge_rank_[pair_key(a->second, b->second)] = Merge{int32_t(r), merged};
+  }
+}
+
+// CLIP's bpe(): repeatedly take the adjacent pair of lowest merge rank and merge all its
+// non-overlapping occurrences left to right, until no adjacent pair is a merge.
+void Tokenizer::bpe(std::vector<int32_t>& word) const {
+  std::vector<int32_t> next;
+  while (word.size() > 1) {
+    const Merge* best = nullptr;
+    int32_t first = 0, second = 0;
+    for (size_t i = 0; i + 1 < word.size(); ++i) {
+      auto it = merge_rank_.find(pair_key(word[i], word[i + 1]));
+      if (it != merge_rank_.end() && (!best || it->second.rank < best->rank))
+        best = &it->second, first = word[i], second = word[i + 1];
+    }
+    if (!best) break;
+    next.clear();
+    for (size_t i = 0; i < word.size(); ++i) {
+      if (word[i] == first && i + 1 < word.size() && word[i + 1] == second) {
+        next.push_back(best->id);
+        ++i;
+      } else {
+        next.push_back(word[i]);
+      }
+    }
+    word.swap(next);
+  }
+}
+
+// A piece -> its UTF-8 bytes -> byte symbols, the last one carrying "</w>" -> bpe(). The two
+// special tokens are CLIP's cache entries: they map to SOT / EOT directly.
+void Tokenizer::encode_piece(const std::u32string& piece, std::vector<int32_t>& out) const {
+  if (piece == U"<|startoftext|>") return out.push_back(sot());
+  if (piece == U"<|endoftext|>") return out.push_back(eot());
+  std::string bytes = text::encode_utf8(piece);
+  std::vector<int32_t> word(bytes.size());
+  for (size_t i = 0; i < bytes.size(); ++i) word[i] = byte_id_[uint8_t(bytes[i])];
+  word.back() += 256;
+  bpe(word);
+  out.insert(out.end(), word.begin(), word.end());
+}
+
+std::vector<int32_t> Tokenizer::encode(const std::string& text) const {
+  const std::u32string t = text::clip_clean(text::decode_utf8(text));
+  std::vector<int32_t> ids;
+  // regex.findall: at each position the first alternative that matches; none -> skip one char
+  for (size_t i = 0; i < t.size();) {
+    size_t n = match_piece(t, i);
+    if (n == 0) {
+      ++i;
+      continue;
+    }
+    encode_piece(t.substr(i, n), ids);
+    i += n;
+  }
+  return ids;
+}
+
+// clip.tokenize: [SOT] + encode(text) + [EOT]; longer than ctx: cut to ctx, EOT in the last slot.
+std::vector<int32_t> Tokenizer::context(const std::string& text, int ctx) const {
+  if (ctx < 1) throw Error("context length must be at least 1, got " + std::to_string(ctx));
+  std::vector<int32_t> ids{sot()};
+  std::vector<int32_t> body = encode(text);
+  ids.insert(ids.end(), body.begin(), body.end());
+  ids.push_back(eot());
+  if (ids.size() > size_t(ctx)) {
+    ids.resize(size_t(ctx));
+    ids.back() = eot();
+  }
+  return ids;
+}
+
+// CLIP: gzip.open(path).read().decode("utf-8").split('\n')[1:49152-256-2+1]
+std::string read_clip_merges_gz(const std::string& path) {
+  constexpr size_t kMerges = 49152 - 256 - 2;  // 48894
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) throw Error("cannot open CLIP vocabulary " + path);
+  std::string data;
+  char buf[1 << 16];
+  int n;
+  while ((n = gzread(f, buf, sizeof buf)) > 0) data.append(buf, size_t(n));
+  int err = 0;
+  const char* msg = gzerror(f, &err);
+  const bool plain = gzdirect(f);
+  std::string why = n < 0 ? std::string(msg ? msg : "read error") : "";
+  gzclose(f);
+  if (!why.empty()) throw Error("CLIP vocabulary " + path + " is not a readable gzip file: " + why);
+  if (plain) throw Error("CLIP vocabulary " + path + " is not gzip-compressed");
+  try {
+    text::decode_utf8(data);
+  } catch (const Error& e) {
+    throw Error("CLIP vocabulary " + path + ": " + e.what());
+  }
+  size_t begin = data.find('\n');
+  if (begin == std::string::npos) throw Error("CLIP vocabulary " + path + " has no merges");
+  size_t end = ++begin;
+  for (size_t k = 0; k < kMerges; ++k) {
+    size_t nl = data.find('\n', end);
+    if (nl == std::string::npos) {
+      if (k + 1 == kMerges && end < data.size()) {  // last merge without a trailing newline
+        end = data.size();
+        break;
+      }
+      throw Error("CLIP vocabulary " + path + " has " + std::to_string(k + (end < data.size())) +
+                  " merges, expected " + std::to_string(kMerges));
+    }
+    end = nl + 1;
+  }
+  std::string merges = data.substr(begin, end - begin);
+  if (!merges.empty() && merges.back() == '\n') merges.pop_back();
+  try {
+    Tokenizer check(merges);  // every line is "a b" of known symbols
+  } catch (const Error& e) {
+    throw Error("CLIP vocabulary " + path + ": " + e.what());
+  }
+  return merges;
+}
+
+}  // namespace tmo
