@@ -13,7 +13,7 @@ constexpr float kAdaEps = 1e-6f;
 
 // W^T of a (K, N) row-major matrix, as the (N, K) matrix a linear node takes.
 std::vector<float> transposed(const float* w, int64_t K, int64_t N) {
-  std::vector<float> t(size_t(K * N));
+  std::vector<float> t(static_cast<size_t>(K * N));
   for (int64_t k = 0; k < K; ++k)
     for (int64_t n = 0; n < N; ++n) t[size_t(n * K + k)] = w[k * N + n];
   return t;
@@ -21,7 +21,7 @@ std::vector<float> transposed(const float* w, int64_t K, int64_t N) {
 
 // Columns [c0, c0 + n) of an (R, ld) matrix, contiguous.
 std::vector<float> col_slice(const float* w, int64_t R, int64_t ld, int64_t c0, int64_t n) {
-  std::vector<float> s(size_t(R * n));
+  std::vector<float> s(static_cast<size_t>(R * n));
   for (int64_t r = 0; r < R; ++r) std::memcpy(&s[size_t(r * n)], w + r * ld + c0, sizeof(float) * n);
   return s;
 }
@@ -157,7 +157,7 @@ g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
     g::TId delta = G.linear(G.view(dbc, 0, R, 0, rank), x.w(q + "dt_proj" + sfx + ".weight"), di,
                             nullptr, k::Act::none, -1, q + "dt_proj" + sfx);
     const float* alog = x.w(q + (dir ? "A_b_log" : "A_log"));
-    std::vector<float> A(size_t(di * S));
+    std::vector<float> A(static_cast<size_t>(di * S));
     for (size_t i = 0; i < A.size(); ++i) A[i] = -std::exp(alog[i]);
     y = G.scan(uc, delta, G.view(dbc, 0, R, rank, S), G.view(dbc, 0, R, rank + S, S), z,
                x.w(q + "dt_proj" + sfx + ".bias"), G.own(std::move(A)), x.w(q + (dir ? "D_b" : "D")),
@@ -172,14 +172,15 @@ g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
 }
 
 // Transformer FFN: out = Y + linear2(gelu(linear1(AdaLN(Y)))).
+// `who` only names the nodes (InterGen runs the same weights once per person).
 g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, int64_t rows_per_item,
-                       int64_t width) {
-  const std::string f = p + "ffn.";
-  g::TId h = x.G.adaln(Y, x.ada_ss(f + "norm.", width), rows_per_item, kAdaEps, false, f + "norm");
+                       int64_t width, g::TId ss, const std::string& who = "") {
+  const std::string f = p + "ffn.", nm = p + who + "ffn.";
+  g::TId h = x.G.adaln(Y, ss, rows_per_item, kAdaEps, false, nm + "norm");
   h = x.G.linear(h, x.w(f + "linear1.weight"), x.c.ff_size, x.w(f + "linear1.bias"), k::Act::gelu,
-                 -1, f + "linear1");
+                 -1, nm + "linear1");
   return x.G.linear(h, x.w(f + "linear2.weight"), width, x.w(f + "linear2.bias"), k::Act::none, Y,
-                    f + "linear2");
+                    nm + "linear2");
 }
 
 }  // namespace
@@ -219,7 +220,9 @@ void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
       }
       Y = G.interleave(f[0], f[1], B_, T_, p + "lpa.interleave");
     }
-    g::TId out = c.mixer == "rwkv" ? ffn_rwkv(x, p, Y) : ffn_transformer(x, p, Y, 2 * T_, 2 * C);
+    g::TId out = c.mixer == "rwkv"
+                     ? ffn_rwkv(x, p, Y)
+                     : ffn_transformer(x, p, Y, 2 * T_, 2 * C, x.ada_ss(p + "ffn.norm.", 2 * C));
     g::TId ab = G.split_sum(out, B_, T_, p + "split_sum");
     a = G.view(ab, 0, BT, 0, C);
     b = G.view(ab, BT, BT, 0, C);
@@ -244,7 +247,7 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
     const std::string p = "blocks." + std::to_string(i) + ".";
     const std::string sa = p + "sa_block.", ca = p + "ca_block.";
     g::TId ss_sa = x.ada_ss(sa + "norm.", C), ss_ca = x.ada_ss(ca + "norm.", C),
-           ss_xf = x.ada_ss(ca + "xf_norm.", C);
+           ss_xf = x.ada_ss(ca + "xf_norm.", C), ss_ff = x.ada_ss(p + "ffn.norm.", C);
     // K, V of the cross-attention come from each person's own block input, normalized by
     // xf_norm: computed once per person and read by the partner's block.
     const float* ca_w = x.w(ca + "attention.in_proj_weight");
@@ -275,7 +278,7 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
                                 g::IntSlot::valid, ca + who + "attention");
       g::TId h2 = G.linear(att2, x.w(ca + "attention.out_proj.weight"), C,
                            x.w(ca + "attention.out_proj.bias"), k::Act::none, h1, ca + who + "out_proj");
-      out[s] = ffn_transformer(x, p + who, h2, T_, C);
+      out[s] = ffn_transformer(x, p, h2, T_, C, ss_ff, who);
     }
     a = out[0];
     b = out[1];
@@ -306,7 +309,7 @@ Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
   g::TId semb = G->act(emb, k::Act::silu, "silu(emb)");
   // a = motion_embed(x[..., :262]) + pe[:T], b likewise (shared weights)
   pe_ = w("sequence_pos_encoder.pe");
-  std::vector<float> pe(size_t(BT * C));
+  std::vector<float> pe(static_cast<size_t>(BT * C));
   for (int64_t bb = 0; bb < B_; ++bb)
     std::memcpy(&pe[size_t(bb * T_ * C)], pe_, sizeof(float) * T_ * C);
   g::TId pet = G->constant("pe[:T]", std::move(pe), BT, C);

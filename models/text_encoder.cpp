@@ -40,7 +40,7 @@ TextEncoder::TextEncoder(std::shared_ptr<const ModelFile> model, int64_t max_bat
   auto G = std::make_shared<g::Graph>();
   // x = token_embedding[ids] + positional_embedding
   g::TId x = G->gather(m.f32("token_embedding.weight"), c.clip_vocab, W, R, "token_embedding");
-  std::vector<float> pos(size_t(R * W));
+  std::vector<float> pos(static_cast<size_t>(R * W));
   const float* pe = m.f32("positional_embedding");
   for (int64_t b = 0; b < B; ++b) std::copy(pe, pe + N * W, pos.begin() + b * N * W);
   x = G->add(x, G->constant("positional_embedding", std::move(pos), R, W), 1, 1, "embed");
@@ -86,8 +86,8 @@ std::vector<float> TextEncoder::encode_ids(const std::vector<int32_t>& ids, int6
                 " token ids");
   const int64_t vocab = model_->config().clip_vocab;
   // Pad the batch to the compiled size with copies of the last prompt.
-  std::vector<int32_t> all(size_t(max_batch_ * ctx_));
-  std::vector<int32_t> pick(size_t(max_batch_));
+  std::vector<int32_t> all(static_cast<size_t>(max_batch_ * ctx_));
+  std::vector<int32_t> pick(static_cast<size_t>(max_batch_));
   for (int64_t b = 0; b < max_batch_; ++b) {
     int64_t src = std::min(b, B - 1);
     int32_t best = -1;

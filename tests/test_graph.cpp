@@ -23,7 +23,7 @@ std::vector<float> rnd(size_t n, uint32_t seed, float scale = 1.0f) {
 // Eager references, plain loops in double.
 std::vector<float> ref_linear(const std::vector<float>& x, int64_t M, int64_t K,
                               const std::vector<float>& W, int64_t N, const float* b) {
-  std::vector<float> y(size_t(M * N));
+  std::vector<float> y(static_cast<size_t>(M * N));
   for (int64_t m = 0; m < M; ++m)
     for (int64_t n = 0; n < N; ++n) {
       double acc = b ? b[n] : 0.0;
@@ -52,7 +52,7 @@ struct MLP {
     return G;
   }
   std::vector<float> eager() const {
-    std::vector<float> h(size_t(M * K));
+    std::vector<float> h(static_cast<size_t>(M * K));
     for (int64_t m = 0; m < M; ++m) {
       double mu = 0, var = 0;
       for (int64_t k = 0; k < K; ++k) mu += x[size_t(m * K + k)];

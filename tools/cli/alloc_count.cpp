@@ -20,7 +20,7 @@ inline void note() {
   if (g_on.load(std::memory_order_relaxed)) g_count.fetch_add(1, std::memory_order_relaxed);
 }
 #ifdef TMO_NO_MALLOC_HOOKS
-bool hooks_active() { return false; }
+bool hooks_active() { return false; }  // only operator new is counted
 #else
 bool hooks_active() { return true; }
 #endif
@@ -66,4 +66,20 @@ int posix_memalign(void** out, size_t al, size_t n) {
 }
 
 // operator new goes through malloc above, so it is counted once there.
+#else
+// Under ASan malloc belongs to the sanitizer; count operator new at least.
+void* operator new(size_t n) {
+  tmo::alloc::note();
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](size_t n) {
+  tmo::alloc::note();
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, size_t) noexcept { std::free(p); }
+void operator delete[](void* p, size_t) noexcept { std::free(p); }
 #endif

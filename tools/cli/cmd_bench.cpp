@@ -44,7 +44,7 @@ void add_bench(CLI::App& app) {
     double t0 = now_s();
     diff::Sampler s(m, 1, T, steps, true, opt);
     double compile_s = now_s() - t0;
-    std::vector<float> cond(size_t(W)), x(size_t(T * F)), out(x.size());
+    std::vector<float> cond(static_cast<size_t>(W)), x(static_cast<size_t>(T * F)), out(x.size());
     diff::Rng rng(1);
     rng.normal(cond.data(), W);
     rng.normal(x.data(), int64_t(x.size()));

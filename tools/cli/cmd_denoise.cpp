@@ -44,7 +44,7 @@ void add_denoise(CLI::App& app) {
     Denoiser net(m, nb, T, compile_options(precision, false));
     const size_t n = size_t(B * T * F);
     std::memcpy(net.x(), x.f32.data(), n * sizeof(float));
-    std::vector<int32_t> tt(size_t(nb));
+    std::vector<int32_t> tt(static_cast<size_t>(nb));
     for (int64_t b = 0; b < nb; ++b) tt[size_t(b)] = t.i32[size_t(b % B)];
     std::memcpy(net.cond(), c.f32.data(), size_t(B * W) * sizeof(float));
     if (use_cfg) {
@@ -53,7 +53,7 @@ void add_denoise(CLI::App& app) {
     }
     net.set_timesteps(tt.data());
     net.run();
-    std::vector<float> y(size_t(nb * T * F));
+    std::vector<float> y(static_cast<size_t>(nb * T * F));
     net.read(y.data());
     if (use_cfg) {
       const float s = float(cfg), r = float(1.0 - cfg);

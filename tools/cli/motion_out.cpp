@@ -18,7 +18,7 @@ void normalize(std::vector<float>& x, const std::vector<float>& mean, const std:
 }
 
 std::vector<float> joints(const std::vector<float>& motion, int64_t B, int64_t T) {
-  std::vector<float> j(size_t(B * 2 * T * kJ * 3));
+  std::vector<float> j(static_cast<size_t>(B * 2 * T * kJ * 3));
   for (int64_t b = 0; b < B; ++b)
     for (int64_t p = 0; p < 2; ++p)
       for (int64_t t = 0; t < T; ++t)
@@ -30,7 +30,7 @@ std::vector<float> joints(const std::vector<float>& motion, int64_t B, int64_t T
 std::vector<float> smooth_joints(const std::vector<float>& j, int64_t T, double sigma) {
   // scipy.ndimage.gaussian_filter1d: truncate 4 sigma, weights normalized, mode "nearest".
   int64_t r = int64_t(4.0 * sigma + 0.5);
-  std::vector<double> w(size_t(2 * r + 1));
+  std::vector<double> w(static_cast<size_t>(2 * r + 1));
   double sum = 0;
   for (int64_t i = -r; i <= r; ++i) sum += w[size_t(i + r)] = std::exp(-0.5 * double(i * i) / (sigma * sigma));
   for (double& v : w) v /= sum;

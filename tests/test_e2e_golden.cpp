@@ -1,0 +1,158 @@
+// The engine against what the official PyTorch code computes (../shared/golden): text
+// conditions, one network call (conditional and CFG), and the full DDIM sample — for
+// TIMotion (LPA), InterGen, and the RWKV and Mamba mixers. float32 within 1e-4 relative (of
+// the largest magnitude); bf16 within a stated, looser bound.
+#include <nlohmann/json.hpp>
+
+#include <cstring>
+#include <fstream>
+
+#include "diffusion/sampler.h"
+#include "models/text_encoder.h"
+#include "support/support.h"
+
+using namespace tmo;
+
+namespace {
+
+constexpr double kTol = 1e-4;
+
+struct Golden {
+  std::string dir;
+  std::shared_ptr<const ModelFile> model;
+  nlohmann::json meta;
+  NpyArray tokens, cond, x_t, t, den_cond, den_cfg, noise, sample;
+  int64_t B = 0, T = 0;
+};
+
+Golden load(const std::string& name, const std::string& dir, const std::string& dtype = "f32") {
+  Golden g;
+  g.dir = dir;
+  std::string path = test::converted_golden(name, dtype);
+  if (path.empty()) return g;
+  g.model = ModelFile::open(path);
+  std::ifstream f(dir + "/meta.json");
+  g.meta = nlohmann::json::parse(f);
+  g.tokens = read_npy(dir + "/tokens.npy");
+  g.cond = read_npy(dir + "/cond.npy");
+  g.x_t = read_npy(dir + "/x_t.npy");
+  g.t = read_npy(dir + "/t.npy");
+  g.den_cond = read_npy(dir + "/denoise_cond.npy");
+  g.den_cfg = read_npy(dir + "/denoise_cfg.npy");
+  g.noise = read_npy(dir + "/noise.npy");
+  g.sample = read_npy(dir + "/sample.npy");
+  g.B = g.x_t.shape[0];
+  g.T = g.x_t.shape[1];
+  return g;
+}
+
+// net(x, t, cond) for all B items; with cfg, s * cond + (1 - s) * uncond as one batch of 2B.
+std::vector<float> denoise(Golden& g, bool cfg, const g::CompileOptions& opt = {}) {
+  const int64_t B = g.B, T = g.T, F = 524, W = 768, nb = cfg ? 2 * B : B;
+  Denoiser net(g.model, nb, T, opt);
+  const size_t n = size_t(B * T * F);
+  std::memcpy(net.x(), g.x_t.f32.data(), n * 4);
+  std::memcpy(net.cond(), g.cond.f32.data(), size_t(B * W) * 4);
+  std::vector<int32_t> ts(g.t.i32);
+  if (cfg) {
+    std::memcpy(net.x() + n, g.x_t.f32.data(), n * 4);
+    std::memset(net.cond() + B * W, 0, size_t(B * W) * 4);
+    ts.insert(ts.end(), g.t.i32.begin(), g.t.i32.end());
+  }
+  net.set_timesteps(ts.data());
+  net.run();
+  std::vector<float> y(size_t(nb) * T * F);
+  net.read(y.data());
+  if (cfg) {
+    const float s = g.meta["cfg"].get<float>();
+    for (size_t i = 0; i < n; ++i) y[i] = s * y[i] + (1 - s) * y[n + i];
+  }
+  y.resize(n);
+  return y;
+}
+
+class GoldenTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(GoldenTest, TextCondition) {
+  TMO_REQUIRE_GOLDEN(dir, GetParam());
+  Golden g = load(GetParam(), dir);
+  ASSERT_TRUE(g.model);
+  TextEncoder enc(g.model, g.B);
+  std::vector<float> c = enc.encode_ids(g.tokens.i32, g.B);
+  double e = test::rel_err(c, g.cond.f32);
+  RecordProperty("rel_err", std::to_string(e));
+  EXPECT_LT(e, kTol);
+}
+
+TEST_P(GoldenTest, DenoiseConditional) {
+  TMO_REQUIRE_GOLDEN(dir, GetParam());
+  Golden g = load(GetParam(), dir);
+  ASSERT_TRUE(g.model);
+  double e = test::rel_err(denoise(g, false), g.den_cond.f32);
+  EXPECT_LT(e, kTol);
+}
+
+TEST_P(GoldenTest, DenoiseCfg) {
+  TMO_REQUIRE_GOLDEN(dir, GetParam());
+  Golden g = load(GetParam(), dir);
+  ASSERT_TRUE(g.model);
+  double e = test::rel_err(denoise(g, true), g.den_cfg.f32);
+  EXPECT_LT(e, kTol);
+}
+
+TEST_P(GoldenTest, FullSampleFromGoldenCond) {
+  TMO_REQUIRE_GOLDEN(dir, GetParam());
+  Golden g = load(GetParam(), dir);
+  ASSERT_TRUE(g.model);
+  diff::Sampler s(g.model, g.B, g.T, 50, true);
+  diff::SampleOptions o;
+  o.cfg = g.meta["cfg"].get<double>();
+  std::vector<float> out(g.noise.f32.size());
+  ASSERT_TRUE(s.sample(g.cond.f32.data(), g.noise.f32.data(), out.data(), o));
+  EXPECT_LT(test::rel_err(out, g.sample.f32), kTol);
+}
+
+// Text, network and sampler together, through the CLI as a user runs it.
+TEST_P(GoldenTest, GenerateRawEndToEnd) {
+  TMO_REQUIRE_GOLDEN(dir, GetParam());
+  std::string model = test::converted_golden(GetParam());
+  ASSERT_FALSE(model.empty());
+  std::ifstream f(dir + "/meta.json");
+  nlohmann::json meta = nlohmann::json::parse(f);
+  std::string cmd = test::shell_quote(test::timotion_exe()) + " generate --model " +
+                    test::shell_quote(model) + " --noise " + test::shell_quote(dir + "/noise.npy") +
+                    " --raw --steps 50 --cfg " + std::to_string(meta["cfg"].get<double>());
+  for (auto& p : meta["prompts"]) cmd += " --text " + test::shell_quote(p.get<std::string>());
+  std::string out = test::temp_dir() + "/sample.npy";
+  test::RunResult r = test::run(cmd + " --out " + test::shell_quote(out));
+  ASSERT_EQ(r.code, 0) << r.err;
+  NpyArray got = read_npy(out), want = read_npy(dir + "/sample.npy");
+  ASSERT_EQ(got.shape, want.shape);
+  EXPECT_LT(test::rel_err(got.f32, want.f32), kTol);
+}
+
+// bf16 matrix products: inputs and weights rounded to 8 mantissa bits (relative error 2^-9
+// each), float32 accumulation. One network call of these sizes (K <= 3072) then carries about
+// 2^-8 * sqrt(depth) relative error per layer: we hold it to 3e-2 of the largest magnitude,
+// ~100x looser than float32, and still far below the signal (a broken kernel gives O(1)).
+TEST_P(GoldenTest, DenoiseBf16WithinBound) {
+  TMO_REQUIRE_GOLDEN(dir, GetParam());
+  Golden g = load(GetParam(), dir);
+  ASSERT_TRUE(g.model);
+  g::CompileOptions o;
+  o.wtype = k::WType::bf16;
+  double e = test::rel_err(denoise(g, true, o), g.den_cfg.f32);
+  EXPECT_LT(e, 3e-2);
+  EXPECT_GT(e, 0.0);  // it really ran in bf16
+}
+
+INSTANTIATE_TEST_SUITE_P(All, GoldenTest,
+                         ::testing::Values("timotion-lpa", "intergen", "rwkv", "mamba"),
+                         [](const auto& info) {
+                           std::string s = info.param;
+                           for (char& c : s)
+                             if (c == '-') c = '_';
+                           return s;
+                         });
+
+}  // namespace
