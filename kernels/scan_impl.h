@@ -43,7 +43,7 @@ void scan_block(const ScanArgs& a, int64_t b, int64_t c0, int64_t nc, int64_t s0
     const float *Bn = a.Bm + row * d.ldB + s0, *Cn = a.Cm + row * d.ldC + s0;
     vf<A> out = Dk * un;
     for (int64_t s = 0; s < ns; ++s) {
-      h[s] = vfma<A>(xsimd::exp(dt * At[s]), h[s], dtu * vf<A>(Bn[s]));
+      h[s] = vfma<A>(exp_v<A>(dt * At[s]), h[s], dtu * vf<A>(Bn[s]));
       out = vfma<A>(h[s], vf<A>(Cn[s]), out);
     }
     if (a.z) out = out * silu_v<A>(load_part<A>(a.z + row * d.ldz + c0, nc));

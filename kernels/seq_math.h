@@ -3,7 +3,7 @@
 // unit gets its own copy, so no AVX-512 code can leak into the baseline path at link time.
 #pragma once
 // GCC 12 reports a false "may be used uninitialized" inside its own avx512fintrin.h
-// (_mm512_undefined_ps) when xsimd::exp is inlined at -O3. Silenced only in the translation
+// (_mm512_undefined_ps) when xsimd math is inlined at -O3. Silenced only in the translation
 // units of the sequence kernels, the ones that include this private header.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <xsimd/xsimd.hpp>
@@ -48,15 +48,40 @@ inline void store_part(float* p, vf<A> x, int64_t n) {
   std::memcpy(p, t, size_t(n) * sizeof(float));
 }
 
+// exp(x): Cephes' expf (about 1 ulp), x clamped to [-87.3, 88.3] (so exp(-inf) gives ~1e-38,
+// not 0, and large x a finite ~2e38). About 15 vector ops, half of xsimd::exp's on AVX-512
+// (xsimd 8.1 has no avx512f fma): the scan calls it d_state times per step.
+//   n = round(x / ln 2),  r = x - n ln 2 (ln 2 in two parts),  exp(x) = 2^n (1 + r + r^2 P(r))
+template <class A>
+inline vf<A> exp_v(vf<A> x) {
+  using vi = xsimd::batch<int32_t, A>;
+  x = xsimd::min(xsimd::max(x, vf<A>(-87.3f)), vf<A>(88.3f));
+  // t = x log2(e) + 1.5 * 2^23 + 127 rounds to an integer: t - magic = n, and t's low mantissa
+  // bits hold n + 127, the biased exponent of 2^n.
+  const vf<A> magic(12582912.f + 127.f);
+  const vf<A> t = vfma<A>(x, vf<A>(1.44269504088896341f), magic);
+  const vf<A> n = t - magic;
+  const vf<A> pow2n = xsimd::bitwise_cast<vf<A>>(xsimd::bitwise_cast<vi>(t) << 23);
+  vf<A> r = vfma<A>(n, vf<A>(-0.693359375f), x);
+  r = vfma<A>(n, vf<A>(2.12194440e-4f), r);
+  vf<A> p(1.9875691500e-4f);
+  p = vfma<A>(p, r, vf<A>(1.3981999507e-3f));
+  p = vfma<A>(p, r, vf<A>(8.3334519073e-3f));
+  p = vfma<A>(p, r, vf<A>(4.1665795894e-2f));
+  p = vfma<A>(p, r, vf<A>(1.6666665459e-1f));
+  p = vfma<A>(p, r, vf<A>(5.0000001201e-1f));
+  return (vfma<A>(p, r * r, r) + vf<A>(1.f)) * pow2n;
+}
+
 // silu(x) = x * sigmoid(x) = x / (1 + exp(-x))
 template <class A>
 inline vf<A> silu_v(vf<A> x) {
-  return x / (vf<A>(1.f) + xsimd::exp(-x));
+  return x / (vf<A>(1.f) + exp_v<A>(-x));
 }
 // softplus(x) = log(1 + exp(x)), or x when x > 20 (PyTorch's threshold, beta 1).
 template <class A>
 inline vf<A> softplus_v(vf<A> x) {
-  return xsimd::select(x > vf<A>(20.f), x, xsimd::log1p(xsimd::exp(x)));
+  return xsimd::select(x > vf<A>(20.f), x, xsimd::log1p(exp_v<A>(x)));
 }
 
 }  // namespace

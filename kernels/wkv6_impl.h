@@ -89,7 +89,7 @@ void wkv6_impl(const Wkv6Args& s) {
       vf<A> acc(0.f);
       for (int64_t j = 0; j < hs; j += L) {
         const int64_t nj = std::min(L, hs - j);
-        store_part<A>(e + n * hs + j, xsimd::exp(-xsimd::exp(load_part<A>(wn + j, nj))), nj);
+        store_part<A>(e + n * hs + j, exp_v<A>(-exp_v<A>(load_part<A>(wn + j, nj))), nj);
         acc = vfma<A>(load_part<A>(rn + j, nj) * load_part<A>(u + j, nj), load_part<A>(kn + j, nj),
                       acc);
       }

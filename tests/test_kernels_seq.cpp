@@ -12,6 +12,7 @@
 
 #include "kernels/error.h"
 #include "kernels/kernels.h"
+#include "kernels/seq_math.h"  // the private vector exp, tested on its own at the end
 #include "support/ref_seq.h"
 #include "support/support.h"
 
@@ -336,4 +337,28 @@ TEST(KernelsSeq, SelectiveScanAccumulatesSecondDirection) {
   k::selective_scan(d, u.data(), delta.data(), dtb.data(), A.data(), Bm.data(), Cm.data(),
                     Dk.data(), z.data(), both.data());
   for (size_t i = 0; i < n; ++i) ASSERT_EQ(both[i], fwd[i] + bwd[i]) << i;
+}
+
+// The private vector exp of the sequence kernels (kernels/seq_math.h, here on SSE2): within a
+// few ulps of exp over the whole float range it accepts.
+TEST(KernelsSeq, VectorExpIsAccurate) {
+  using V = k::seq::vf<xsimd::sse2>;
+  double worst = 0;
+  for (float x = -87.f; x < 88.f; x += 0.000731f) {
+    alignas(16) float in[4] = {x, x + 0.0002f, -x * 0.01f, x * 1e-4f}, out[4];
+    k::seq::exp_v<xsimd::sse2>(V::load_aligned(in)).store_aligned(out);
+    for (int l = 0; l < 4; ++l) {
+      const double want = std::exp(double(in[l]));
+      worst = std::max(worst, std::fabs(out[l] - want) / want);
+    }
+  }
+  EXPECT_LE(worst, 3e-7);  // 2.5 ulps of float (2^-23 = 1.19e-7)
+  // Beyond the clamp: tiny but finite below, large but finite above.
+  alignas(16) float in[4] = {-200.f, -88.f, 100.f, 0.f}, out[4];
+  k::seq::exp_v<xsimd::sse2>(V::load_aligned(in)).store_aligned(out);
+  EXPECT_LT(out[0], 2e-38f);
+  EXPECT_LT(out[1], 2e-38f);
+  EXPECT_GT(out[2], 1e38f);
+  EXPECT_TRUE(std::isfinite(out[2]));
+  EXPECT_EQ(out[3], 1.f);
 }
