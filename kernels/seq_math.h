@@ -2,10 +2,14 @@
 // templated on the xsimd arch. Everything is in an anonymous namespace: each ISA translation
 // unit gets its own copy, so no AVX-512 code can leak into the baseline path at link time.
 #pragma once
-// GCC 12 reports a false "may be used uninitialized" inside its own avx512fintrin.h
-// (_mm512_undefined_ps) when xsimd math is inlined at -O3. Silenced only in the translation
-// units of the sequence kernels, the ones that include this private header.
+// GCC 12's avx512fintrin.h builds results on _mm512_undefined_ps() (`__m512 __Y = __Y;`),
+// which -Wuninitialized / -Wmaybe-uninitialized report wherever such an intrinsic is inlined
+// (a false positive of GCC 12). Silenced in the AVX-512 translation units of the sequence
+// kernels only; the same templates still get both warnings in the baseline and AVX2 units.
+#if defined(__AVX512F__)
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #include <xsimd/xsimd.hpp>
 
 #include <algorithm>
