@@ -1,62 +1,67 @@
 // dwconv_causal on one xsimd arch (see kernels/dwconv.cpp for the public function).
+//
+// Row-major sweep: each thread takes a contiguous range of the B*N output rows and computes
+// every channel of a row (vectors over channels), so x is read row by row, as it lies in
+// memory; the Kw input rows an output row reads are the previous rows' (cached). The filter is
+// first transposed to (Kw, C) so that tap j of a channel vector is one load.
 #pragma once
+#include <omp.h>
+
+#include <vector>
+
 #include "kernels/seq_impl.h"
 #include "kernels/seq_math.h"
 
 namespace tmo::k::seq {
 namespace {
 
-// One item b and block of nc (<= lanes) channels from c0, kernel width kw (KW > 0: the
-// compile-time width of the fast path, KW == 0: any kw). Causal (forward):
+// Output rows [r0, r1) of the B*N (row r = b*N + n), kernel width kw (KW > 0: the compile-time
+// width of the fast path, KW == 0: any kw). Causal (forward):
 //   y[n] = act(bias + sum_j W[:, j] * x[n - (kw-1) + j]),
-// reverse: the same on the reversed sequence, i.e. y[n] = act(bias + sum_j W[:, j] * x[n + (kw-1) -
-// j]). Out-of-range rows are zeros.
+// reverse (the causal conv of the reversed sequence, written back in order):
+//   y[n] = act(bias + sum_j W[:, j] * x[n + (kw-1) - j]).
+// Out-of-range rows are zeros. wt: the filter as (kw, C).
 template <class A, int KW>
-void dwconv_block(const DwconvArgs& s, int64_t b, int64_t c0, int64_t nc) {
-  const int64_t kw = KW > 0 ? KW : s.Kw, N = s.N;
-  // Tap j of the filter for these channels: W[c0 + lane, j] (W is (C, Kw)).
+void dwconv_rows(const DwconvArgs& s, const float* wt, int64_t r0, int64_t r1) {
   constexpr int64_t L = vf<A>::size;
-  alignas(64) float wt[L];
-  vf<A> wfix[KW > 0 ? KW : 1];
-  if (KW > 0) {
-    for (int64_t j = 0; j < kw; ++j) {
-      for (int64_t l = 0; l < L; ++l) wt[l] = l < nc ? s.W[(c0 + l) * kw + j] : 0.f;
-      wfix[j] = vf<A>::load_aligned(wt);
-    }
-  }
-  const vf<A> bias = s.bias ? load_part<A>(s.bias + c0, nc) : vf<A>(0.f);
-  const float* xb = s.x + b * N * s.ldx + c0;
-  float* yb = s.y + b * N * s.ldy + c0;
-  for (int64_t n = 0; n < N; ++n) {
-    vf<A> acc = bias;
-    for (int64_t j = 0; j < kw; ++j) {
-      const int64_t m = s.reverse ? n + (kw - 1) - j : n - (kw - 1) + j;
-      if (m < 0 || m >= N) continue;
-      vf<A> wj;
-      if (KW > 0) {
-        wj = wfix[j];
-      } else {
-        for (int64_t l = 0; l < L; ++l) wt[l] = l < nc ? s.W[(c0 + l) * kw + j] : 0.f;
-        wj = vf<A>::load_aligned(wt);
+  const int64_t kw = KW > 0 ? KW : s.Kw, N = s.N, C = s.C;
+  for (int64_t r = r0; r < r1; ++r) {
+    const int64_t b = r / N, n = r % N;
+    const float* xb = s.x + b * N * s.ldx;
+    float* yr = s.y + r * s.ldy;
+    for (int64_t c0 = 0; c0 < C; c0 += L) {
+      const int64_t nc = std::min(L, C - c0);
+      vf<A> acc = s.bias ? load_part<A>(s.bias + c0, nc) : vf<A>(0.f);
+      for (int64_t j = 0; j < kw; ++j) {
+        const int64_t m = s.reverse ? n + (kw - 1) - j : n - (kw - 1) + j;
+        if (m < 0 || m >= N) continue;
+        acc =
+            vfma<A>(load_part<A>(wt + j * C + c0, nc), load_part<A>(xb + m * s.ldx + c0, nc), acc);
       }
-      acc = vfma<A>(wj, load_part<A>(xb + m * s.ldx, nc), acc);
+      if (s.silu) acc = silu_v<A>(acc);
+      store_part<A>(yr + c0, acc, nc);
     }
-    if (s.silu) acc = silu_v<A>(acc);
-    store_part<A>(yb + n * s.ldy, acc, nc);
   }
 }
 
 template <class A>
 void dwconv_impl(const DwconvArgs& s) {
-  constexpr int64_t L = vf<A>::size;
-  const int64_t nblk = (s.C + L - 1) / L, tasks = s.B * nblk;
-#pragma omp parallel for schedule(static) if (tasks > 1 && s.N * s.C * s.B > (1 << 14))
-  for (int64_t t = 0; t < tasks; ++t) {
-    const int64_t b = t / nblk, c0 = (t % nblk) * L, nc = std::min(L, s.C - c0);
+  // wt[j, c] = W[c, j], in the calling thread's buffer (grown once, reused by later calls)
+  thread_local std::vector<float> wbuf;
+  if (wbuf.size() < size_t(s.Kw * s.C)) wbuf.resize(size_t(s.Kw * s.C));
+  float* wt = wbuf.data();
+  for (int64_t c = 0; c < s.C; ++c)
+    for (int64_t j = 0; j < s.Kw; ++j) wt[j * s.C + c] = s.W[c * s.Kw + j];
+  const int64_t rows = s.B * s.N;
+#pragma omp parallel if (rows * s.C > (1 << 14))
+  {
+    // a contiguous range of rows per thread
+    const int64_t nt = omp_get_num_threads(), t = omp_get_thread_num();
+    const int64_t r0 = rows * t / nt, r1 = rows * (t + 1) / nt;
     if (s.Kw == 4)
-      dwconv_block<A, 4>(s, b, c0, nc);
+      dwconv_rows<A, 4>(s, wt, r0, r1);
     else
-      dwconv_block<A, 0>(s, b, c0, nc);
+      dwconv_rows<A, 0>(s, wt, r0, r1);
   }
 }
 
