@@ -18,6 +18,7 @@ void selective_scan(const ScanDesc& d, const float* u, const float* delta, const
     throw Error("selective_scan: d_state " + std::to_string(d.d_state) + " must be >= 1");
   if (!u || !delta || !A || !Bm || !Cm || !y)
     throw Error("selective_scan: u, delta, A, B, C and y are required");
+  if (y == u || y == delta || y == z) throw Error("selective_scan: y must not alias u, delta or z");
   seq::ScanArgs a{d, u, delta, dt_bias, A, Bm, Cm, Dskip, z, y};
   auto def = [](int64_t& ld, int64_t v) {
     if (ld == 0) ld = v;

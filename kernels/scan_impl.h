@@ -58,7 +58,8 @@ void scan_impl(const ScanArgs& a) {
   constexpr int64_t L = vf<A>::size;
   const ScanDesc& d = a.d;
   const int64_t nblk = (d.d_inner + L - 1) / L, tasks = d.B * nblk;
-#pragma omp parallel for schedule(static) if (tasks > 1)
+// dynamic: a block is ~0.1 ms of work, and a busy machine may stall one thread
+#pragma omp parallel for schedule(dynamic, 1) if (tasks > 1)
   for (int64_t t = 0; t < tasks; ++t) {
     const int64_t b = t / nblk, c0 = (t % nblk) * L, nc = std::min(L, d.d_inner - c0);
     for (int64_t s0 = 0; s0 < d.d_state; s0 += kScanChunk) {

@@ -63,6 +63,7 @@ void token_shift(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, 
   if (hs <= 0 || hs % 2 || D % hs)
     throw Error("token_shift: head size " + std::to_string(hs) + " must be even and divide D " +
                 std::to_string(D));
+  if (x == y) throw Error("token_shift: x and y must not alias");
   const int64_t half = hs / 2, H = D / hs;
   const size_t bytes = size_t(half) * sizeof(float);
 #pragma omp parallel for schedule(static) if (B * N * D > kParallelFloats)

@@ -17,6 +17,7 @@ void wkv6(const float* r, int64_t ldr, const float* k, int64_t ldk, const float*
   if (hs <= 0 || hs % 2 || D % hs)
     throw Error("wkv6: head size " + std::to_string(hs) + " must be even and divide D " +
                 std::to_string(D));
+  if (y == r || y == k || y == v || y == w) throw Error("wkv6: y must not alias r, k, v or w");
   if (B == 0 || N == 0 || D == 0) return;
   seq::Wkv6Args a{r, k, v, w, u, ldr, ldk, ldv, ldw, y, ldy, B, N, D, hs, bidirectional};
   TMO_SEQ_DISPATCH(wkv6, a)

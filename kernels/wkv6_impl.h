@@ -75,7 +75,8 @@ void wkv6_impl(const Wkv6Args& s) {
   constexpr int64_t L = vf<A>::size;
   const int64_t N = s.N, hs = s.hs, nh = s.D / hs, tasks = s.B * nh;
   const int64_t e_floats = (N * hs + 15) / 16 * 16, b_floats = (N + 15) / 16 * 16;
-#pragma omp parallel for schedule(static)
+// dynamic: a head is ~0.1 ms of work, and a busy machine may stall one thread
+#pragma omp parallel for schedule(dynamic, 1)
   for (int64_t t = 0; t < tasks; ++t) {
     const int64_t b = t / nh, h = t % nh, col = h * hs, row0 = b * N;
     float* e = wkv_scratch(size_t(e_floats + b_floats + hs * H::BW));

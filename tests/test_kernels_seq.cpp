@@ -362,3 +362,40 @@ TEST(KernelsSeq, VectorExpIsAccurate) {
   EXPECT_TRUE(std::isfinite(out[2]));
   EXPECT_EQ(out[3], 1.f);
 }
+
+// The optional inputs: no dt_bias, D skip or gate (scan), no bias (dwconv).
+TEST(KernelsSeq, OptionalInputsMayBeNull) {
+  k::ScanDesc d;
+  d.B = 2, d.N = 37, d.d_inner = 33;
+  const size_t n = size_t(d.B * d.N * d.d_inner), m = size_t(d.B * d.N * 16);
+  const auto u = rand_vec(n), delta = rand_vec(n, -4, 1), Bm = rand_vec(m), Cm = rand_vec(m),
+             A = rand_vec(size_t(33 * 16), -8.f, -0.5f);
+  std::vector<float> want(n), x = rand_vec(n), W = rand_vec(33 * 4), wantc(n);
+  test::ref_selective_scan(d, u.data(), delta.data(), nullptr, A.data(), Bm.data(), Cm.data(),
+                           nullptr, nullptr, want.data());
+  test::ref_dwconv_causal(x.data(), 33, wantc.data(), 33, 2, 37, 33, W.data(), 4, nullptr, true,
+                          false);
+  for_each_config([&] {
+    std::vector<float> got(n), gotc(n);
+    k::selective_scan(d, u.data(), delta.data(), nullptr, A.data(), Bm.data(), Cm.data(), nullptr,
+                      nullptr, got.data());
+    expect_close(got, want, 1, int64_t(n), int64_t(n), 3e-6, "scan without dt_bias, D, z");
+    k::dwconv_causal(x.data(), 33, gotc.data(), 33, 2, 37, 33, W.data(), 4, nullptr, true, false);
+    expect_close(gotc, wantc, 1, int64_t(n), int64_t(n), 1e-6, "dwconv without bias");
+  });
+}
+
+TEST(KernelsSeq, RejectsAliasing) {
+  std::vector<float> x(64 * 4);
+  EXPECT_THROW(k::token_shift(x.data(), 64, x.data(), 64, 1, 4, 64, 64, 1), Error);
+  EXPECT_THROW(k::wkv6(x.data(), 64, x.data(), 64, x.data(), 64, x.data(), 64, x.data(), x.data(),
+                       64, 1, 4, 64, 64, false),
+               Error);
+  k::ScanDesc d;
+  EXPECT_THROW(k::selective_scan(d, x.data(), x.data() + 1, nullptr, x.data(), x.data(), x.data(),
+                                 nullptr, nullptr, x.data()),
+               Error);
+  EXPECT_THROW(
+      k::dwconv_causal(x.data(), 1, x.data(), 1, 1, 4, 1, x.data(), 4, nullptr, false, false),
+      Error);
+}
