@@ -1,10 +1,10 @@
 // wkv6 on one xsimd arch (see kernels/wkv6.cpp for the public function).
 //
-// Per item b and head h (one task per thread), state S[j][i] over key channel j < hs and value
+// One OpenMP task per item b and head h; state S[j][i] over key channel j < hs and value
 // channel i < hs. The value channels never mix, so they are processed in blocks of NV vectors
 // (i-blocks; 64 channels = 4 AVX-512 vectors, the whole head): the block's state, hs x (NV*L)
 // floats, lives in a thread-local buffer (16 KiB for hs 64), v[n] and y[n] of the block in
-// registers.
+// registers. hs = 64 takes only full vectors; other even hs pad the last block with zeros.
 #pragma once
 #include <vector>
 
