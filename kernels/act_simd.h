@@ -1,0 +1,47 @@
+// SIMD activations on xsimd batches, the same formulas as act_scalar (act.h).
+#pragma once
+// GCC 12 flags the deliberately undefined registers inside its AVX-512 intrinsic headers
+// (_mm512_undefined_ps) as maybe-uninitialized when xsimd inlines them: a false positive.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#include <xsimd/xsimd.hpp>
+
+#include "kernels/act.h"
+
+namespace tmo::k::detail {
+
+template <class A>
+inline xsimd::batch<float, A> act_vec(xsimd::batch<float, A> x, Act a) {
+  using B = xsimd::batch<float, A>;
+  const B one(1.f), zero(0.f);
+  switch (a) {
+    case Act::gelu:
+      return B(0.5f) * x * (one + xsimd::erf(x * B(0.70710678118654752f)));
+    case Act::silu:
+      return x / (one + xsimd::exp(-x));
+    case Act::quick_gelu:
+      return x / (one + xsimd::exp(B(-1.702f) * x));
+    case Act::relu:
+      return xsimd::max(x, zero);
+    case Act::relu_sq: {
+      B r = xsimd::max(x, zero);
+      return r * r;
+    }
+    case Act::sigmoid:
+      return one / (one + xsimd::exp(-x));
+    default:
+      return x;
+  }
+}
+
+// Largest element of a batch.
+template <class A>
+inline float hmax(xsimd::batch<float, A> v) {
+  alignas(64) float t[xsimd::batch<float, A>::size];
+  v.store_aligned(t);
+  float m = t[0];
+  for (size_t i = 1; i < xsimd::batch<float, A>::size; ++i) m = t[i] > m ? t[i] : m;
+  return m;
+}
+
+}  // namespace tmo::k::detail

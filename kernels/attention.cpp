@@ -1,0 +1,72 @@
+// Multi-head attention: argument defaults and checks, ISA dispatch (attention_impl.h holds
+// the blocked online-softmax kernel), and a scalar path:
+//   o[n] = sum_m softmax_m(scale q[n].k[m]) v[m] over the unmasked keys (+ the zero key).
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "kernels/dense_isa.h"
+#include "kernels/error.h"
+
+namespace tmo::k {
+using namespace detail;
+
+namespace {
+void attention_scalar(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
+                      const int32_t* kv_valid) {
+#pragma omp parallel for collapse(2) if (worth_threads(d.B * d.H * d.Nq * d.Nk))
+  for (int64_t b = 0; b < d.B; ++b)
+    for (int64_t h = 0; h < d.H; ++h) {
+      static thread_local std::vector<float> p;
+      if (p.size() < size_t(d.Nk)) p.resize(size_t(d.Nk));
+      const int64_t nk = kv_valid ? std::clamp<int64_t>(kv_valid[b], 0, d.Nk) : d.Nk;
+      for (int64_t n = 0; n < d.Nq; ++n) {
+        const int64_t lim = d.causal ? std::min(nk, n + 1) : nk;
+        const float* qr = q + (b * d.Nq + n) * d.ldq + h * d.dh;
+        float mx = d.zero_attn ? 0.f : -INFINITY;
+        for (int64_t m = 0; m < lim; ++m) {
+          const float* kr = k + (b * d.Nk + m) * d.ldk + h * d.dh;
+          float s = 0.f;
+          for (int64_t c = 0; c < d.dh; ++c) s += qr[c] * kr[c];
+          p[m] = s * d.scale;
+          mx = std::max(mx, p[m]);
+        }
+        float l = d.zero_attn ? std::exp(-mx) : 0.f;
+        for (int64_t m = 0; m < lim; ++m) l += (p[m] = std::exp(p[m] - mx));
+        const float inv = l > 0.f ? 1.f / l : 0.f;
+        float* orow = o + (b * d.Nq + n) * d.ldo + h * d.dh;
+        for (int64_t c = 0; c < d.dh; ++c) {
+          float acc = 0.f;
+          for (int64_t m = 0; m < lim; ++m) acc += p[m] * v[(b * d.Nk + m) * d.ldv + h * d.dh + c];
+          orow[c] = acc * inv;
+        }
+      }
+    }
+}
+}  // namespace
+
+void attention(const AttnDesc& desc, const float* q, const float* k, const float* v, float* o,
+               const int32_t* kv_valid) {
+  AttnDesc d = desc;
+  if (d.B < 1 || d.Nq < 1 || d.Nk < 1 || d.H < 1 || d.dh < 1)
+    throw Error("attention: bad shape B=" + std::to_string(d.B) + " Nq=" + std::to_string(d.Nq) +
+                " Nk=" + std::to_string(d.Nk) + " H=" + std::to_string(d.H) +
+                " dh=" + std::to_string(d.dh));
+  const int64_t hd = d.H * d.dh;
+  for (int64_t* ld : {&d.ldq, &d.ldk, &d.ldv, &d.ldo}) {
+    if (*ld == 0) *ld = hd;
+    if (*ld < hd) throw Error("attention: leading dimension smaller than heads x head size");
+  }
+  if (d.scale == 0) d.scale = 1.f / std::sqrt(float(d.dh));
+  switch (isa()) {
+    case Isa::avx512:
+      return attention_avx512(d, q, k, v, o, kv_valid);
+    case Isa::avx2:
+      return attention_avx2(d, q, k, v, o, kv_valid);
+    default:
+      return attention_scalar(d, q, k, v, o, kv_valid);
+  }
+}
+
+}  // namespace tmo::k

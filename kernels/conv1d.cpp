@@ -1,0 +1,74 @@
+// Conv1d over time as one matrix product:
+//   im2col  Xc[b*T + t][j*Cin + i] = x[b, t + (j - (Kw-1)/2) * dil, i]   (0 outside 0..T-1)
+//   weights Wr[o][j*Cin + i]       = W[o, i, j]
+//   y = act(Xc Wr^T + bias) (+ R)
+// Kw = 1 needs no im2col: the product reads x directly.
+#include <algorithm>
+#include <cstring>
+#include <omp.h>
+#include <string>
+#include <vector>
+
+#include "kernels/dense_isa.h"
+#include "kernels/error.h"
+
+namespace tmo::k {
+
+struct Conv1d::Impl {
+  Conv1dDesc d;
+  std::unique_ptr<Matmul> mm;
+};
+
+Conv1d::Conv1d(const Conv1dDesc& d, const float* W, const float* bias)
+    : impl_(std::make_unique<Impl>()) {
+  if (d.Kw < 1 || d.Kw % 2 == 0 || d.dil < 1)
+    throw Error("conv1d: kernel width must be odd and dilation >= 1 (got Kw=" +
+                std::to_string(d.Kw) + ", dil=" + std::to_string(d.dil) + ")");
+  if (d.B < 1 || d.max_T < 1 || d.Cin < 1 || d.Cout < 1) throw Error("conv1d: bad shape");
+  impl_->d = d;
+  const int64_t KC = d.Kw * d.Cin;
+  std::vector<float> Wr(size_t(d.Cout * KC));
+  for (int64_t o = 0; o < d.Cout; ++o)
+    for (int64_t i = 0; i < d.Cin; ++i)
+      for (int64_t j = 0; j < d.Kw; ++j) Wr[o * KC + j * d.Cin + i] = W[(o * d.Cin + i) * d.Kw + j];
+  MatmulDesc md;
+  md.max_M = d.B * d.max_T;
+  md.K = KC;
+  md.N = d.Cout;
+  md.bias = bias != nullptr;
+  md.act = d.act;
+  md.residual = d.residual;
+  md.wtype = d.wtype;
+  impl_->mm = std::make_unique<Matmul>(md, Wr.data(), bias);
+}
+
+Conv1d::~Conv1d() = default;
+
+size_t Conv1d::scratch_floats() const {
+  const Conv1dDesc& d = impl_->d;
+  return d.Kw == 1 ? 0 : size_t(d.B * d.max_T * d.Kw * d.Cin);
+}
+
+void Conv1d::run(const float* x, float* y, int64_t T, float* scratch, const float* R) const {
+  const Conv1dDesc& d = impl_->d;
+  if (T < 1 || T > d.max_T)
+    throw Error("conv1d: T=" + std::to_string(T) + " outside 1.." + std::to_string(d.max_T));
+  if (d.Kw == 1) return impl_->mm->run(x, y, d.B * T, R);
+  if (!scratch) throw Error("conv1d: scratch buffer missing");
+  const int64_t KC = d.Kw * d.Cin, half = (d.Kw - 1) / 2, rows = d.B * T;
+#pragma omp parallel for if (detail::worth_threads(rows * KC))
+  for (int64_t r = 0; r < rows; ++r) {
+    const int64_t b = r / T, t = r % T;
+    for (int64_t j = 0; j < d.Kw; ++j) {
+      const int64_t s = t + (j - half) * d.dil;
+      float* dst = scratch + r * KC + j * d.Cin;
+      if (s < 0 || s >= T)
+        std::memset(dst, 0, sizeof(float) * size_t(d.Cin));
+      else
+        std::memcpy(dst, x + (b * T + s) * d.Cin, sizeof(float) * size_t(d.Cin));
+    }
+  }
+  impl_->mm->run(scratch, y, rows, R);
+}
+
+}  // namespace tmo::k

@@ -1,0 +1,72 @@
+// bf16 matrix product with AVX512-BF16 dot products. Packed weights: panels of 64 columns,
+// Wp[p][k/2][64][2] (the two k of a pair adjacent, as vdpbf16ps reads them); X is bf16
+// (M, Kp) with Kp = K rounded up to even (pad column zero).
+//   acc[r][c] += X[r][2i] W[c][2i] + X[r][2i+1] W[c][2i+1]   (products exact, f32 sums)
+#include <immintrin.h>
+
+#include "kernels/gemm_impl.h"
+
+namespace tmo::k::detail {
+
+namespace {
+using A = xsimd::avx512f;
+
+template <int MR>
+void tile_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, Tile<A, MR, 4>& t) {
+  __m512 acc[MR][4];
+  for (int r = 0; r < MR; ++r)
+    for (int j = 0; j < 4; ++j) acc[r][j] = _mm512_setzero_ps();
+  const int64_t K2 = g.Kp / 2;
+  const uint16_t* x = g.Xb + m * g.Kp;
+  for (int64_t k2 = 0; k2 < K2; ++k2) {
+    __m512bh b[4];
+    for (int j = 0; j < 4; ++j)
+      b[j] = (__m512bh)_mm512_loadu_si512(panel + (k2 * kPanel + j * 16) * 2);
+    for (int r = 0; r < MR; ++r) {
+      int32_t pair;
+      __builtin_memcpy(&pair, x + r * g.Kp + 2 * k2, 4);
+      const __m512bh a = (__m512bh)_mm512_set1_epi32(pair);
+      for (int j = 0; j < 4; ++j) acc[r][j] = _mm512_dpbf16_ps(acc[r][j], a, b[j]);
+    }
+  }
+  for (int r = 0; r < MR; ++r)
+    for (int j = 0; j < 4; ++j) t.acc[r][j] = acc[r][j];
+}
+
+template <int MR>
+void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, int64_t ncols) {
+  Tile<A, MR, 4> t;
+  tile_bf16<MR>(g, m, panel, t);
+  t.store(g.Y + m * g.ldy + n0, g.ldy, ncols, g.bias + n0, g.act,
+          g.R ? g.R + m * g.ldr + n0 : nullptr, g.ldr);
+}
+}  // namespace
+
+void gemm_bf16_avx512(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1) {
+  const auto* W = static_cast<const uint16_t*>(g.Wp);
+  for (int64_t p = p0; p < p1; ++p) {
+    const uint16_t* panel = W + p * g.Kp * kPanel;
+    const int64_t n0 = p * kPanel;
+    const int64_t ncols = g.N - n0 < kPanel ? g.N - n0 : kPanel;
+    int64_t m = m0;
+    for (; m + 6 <= m1; m += 6) rows_bf16<6>(g, m, panel, n0, ncols);
+    for (; m < m1; ++m) rows_bf16<1>(g, m, panel, n0, ncols);
+  }
+}
+
+// Xb[r][k] = bf16(X[r][k]) (round to nearest even), Xb[r][K] = 0 when K is odd.
+void to_bf16_rows_avx512(const float* X, int64_t ldx, uint16_t* Xb, int64_t ldb, int64_t r0,
+                         int64_t r1, int64_t K) {
+  for (int64_t r = r0; r < r1; ++r) {
+    const float* x = X + r * ldx;
+    uint16_t* y = Xb + r * ldb;
+    int64_t k = 0;
+    for (; k + 16 <= K; k += 16)
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(y + k),
+                          (__m256i)_mm512_cvtneps_pbh(_mm512_loadu_ps(x + k)));
+    for (; k < K; ++k) y[k] = f32_to_bf16(x[k]);
+    if (ldb > K) y[K] = 0;
+  }
+}
+
+}  // namespace tmo::k::detail

@@ -1,0 +1,158 @@
+// Matmul: Y = act(X W^T + bias) (+ R) on weights packed once into 64-column panels.
+//
+// Why not oneDNN's matmul primitive: its execute() heap-allocates on every call (7 small
+// allocations for the argument maps of its execution context, measured with oneDNN 2.6.3),
+// and the sampling loop must make none. The register-blocked kernels here (gemm_impl.h,
+// gemm_bf16.avx512.cpp) allocate nothing in run().
+//
+// Packed layout: panel p holds columns n = 64p .. 64p+63 (zero beyond N):
+//   f32:  Wp[p][k][c]        = W[64p + c][k]
+//   bf16: Wp[p][k/2][c][k%2] = bf16(W[64p + c][k])   (K padded to even with zeros)
+// Work split: tasks of (48 rows) x (2 panels), static over the OpenMP threads.
+#include <algorithm>
+#include <omp.h>
+#include <string>
+
+#include "kernels/act.h"
+#include "kernels/aligned.h"
+#include "kernels/dense_isa.h"
+#include "kernels/error.h"
+
+namespace tmo::k {
+using namespace detail;
+
+namespace {
+enum class Mode { f32, bf16_hw, bf16_emulated };
+constexpr int64_t kTaskRows = 48, kTaskPanels = 2;
+
+// Reference loop over the packed f32 panels (Isa::scalar).
+void gemm_f32_scalar(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1) {
+  const float* W = static_cast<const float*>(g.Wp);
+  for (int64_t m = m0; m < m1; ++m)
+    for (int64_t n = p0 * kPanel; n < std::min(p1 * kPanel, g.N); ++n) {
+      const float* w = W + (n / kPanel) * g.K * kPanel + n % kPanel;
+      float s = 0.f;
+      for (int64_t k = 0; k < g.K; ++k) s += g.X[m * g.ldx + k] * w[k * kPanel];
+      float v = act_scalar(s + g.bias[n], g.act);
+      if (g.R) v += g.R[m * g.ldr + n];
+      g.Y[m * g.ldy + n] = v;
+    }
+}
+float bf16_round(float x) { return bf16_to_f32(f32_to_bf16(x)); }
+}  // namespace
+
+struct Matmul::Impl {
+  MatmulDesc d;
+  Mode mode = Mode::f32;
+  int64_t P = 0, Kp = 0;
+  Aligned<float> Wf, bias;   // f32 panels (also the bf16-rounded ones when emulated)
+  Aligned<uint16_t> Wb, Xb;  // bf16 panels and the activations converted per run
+  Aligned<float> Xr;         // bf16-rounded activations (emulated bf16)
+  std::string name;
+};
+
+Matmul::Matmul(const MatmulDesc& desc, const float* W, const float* bias)
+    : impl_(std::make_unique<Impl>()) {
+  Impl& I = *impl_;
+  I.d = desc;
+  MatmulDesc& d = I.d;
+  if (d.max_M <= 0 || d.K <= 0 || d.N <= 0)
+    throw Error("matmul: bad shape max_M=" + std::to_string(d.max_M) + " K=" + std::to_string(d.K) +
+                " N=" + std::to_string(d.N));
+  if (d.ldx == 0) d.ldx = d.K;
+  if (d.ldy == 0) d.ldy = d.N;
+  if (d.ldr == 0) d.ldr = d.ldy;
+  if (d.ldx < d.K || d.ldy < d.N || d.ldr < d.N) throw Error("matmul: leading dimension too small");
+  if (!W || (d.bias && !bias)) throw Error("matmul: missing weights or bias");
+  I.P = (d.N + kPanel - 1) / kPanel;
+  I.bias.resize(I.P * kPanel);
+  if (d.bias) std::copy(bias, bias + d.N, I.bias.data());
+  if (d.wtype == WType::bf16)
+    I.mode = cpu_has_bf16() && isa() == Isa::avx512 ? Mode::bf16_hw : Mode::bf16_emulated;
+  if (I.mode == Mode::bf16_hw) {
+    I.Kp = (d.K + 1) / 2 * 2;
+    I.Wb.resize(I.P * I.Kp * kPanel);
+    for (int64_t n = 0; n < d.N; ++n)
+      for (int64_t k = 0; k < d.K; ++k)
+        I.Wb[((n / kPanel) * (I.Kp / 2) + k / 2) * kPanel * 2 + (n % kPanel) * 2 + k % 2] =
+            f32_to_bf16(W[n * d.K + k]);
+    I.Xb.resize(d.max_M * I.Kp);
+    I.name = "tmo:avx512_bf16 6x64";
+  } else {
+    I.Wf.resize(I.P * d.K * kPanel);
+    const bool round = I.mode == Mode::bf16_emulated;
+    for (int64_t n = 0; n < d.N; ++n)
+      for (int64_t k = 0; k < d.K; ++k) {
+        const float w = W[n * d.K + k];
+        I.Wf[((n / kPanel) * d.K + k) * kPanel + n % kPanel] = round ? bf16_round(w) : w;
+      }
+    if (round) I.Xr.resize(d.max_M * d.K);
+    I.name = round ? "tmo:f32 6x64 (bf16-rounded inputs)" : "tmo:f32 6x64";
+  }
+}
+
+Matmul::~Matmul() = default;
+const MatmulDesc& Matmul::desc() const { return impl_->d; }
+const char* Matmul::impl_name() const { return impl_->name.c_str(); }
+size_t Matmul::scratch_bytes() const {
+  return impl_->Xb.size() * sizeof(uint16_t) + impl_->Xr.size() * sizeof(float);
+}
+
+void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
+  Impl& I = *impl_;
+  const MatmulDesc& d = I.d;
+  if (M < 0 || M > d.max_M)
+    throw Error("matmul: M=" + std::to_string(M) + " exceeds max_M=" + std::to_string(d.max_M));
+  if (d.residual && !R) throw Error("matmul: residual expected");
+  if (M == 0) return;
+  GemmArgs g;
+  g.X = X;
+  g.ldx = d.ldx;
+  g.M = M;
+  g.K = d.K;
+  g.Kp = I.Kp;
+  g.N = d.N;
+  g.bias = I.bias.data();
+  g.act = d.act;
+  g.R = d.residual ? R : nullptr;
+  g.ldr = d.ldr;
+  g.Y = Y;
+  g.ldy = d.ldy;
+  auto gemm = isa() == Isa::avx512 ? gemm_f32_avx512
+              : isa() == Isa::avx2 ? gemm_f32_avx2
+                                   : gemm_f32_scalar;
+  if (I.mode == Mode::bf16_hw) {
+    gemm = gemm_bf16_avx512;
+    g.Xb = I.Xb.data();
+    g.Wp = I.Wb.data();
+  } else {
+    g.Wp = I.Wf.data();
+    if (I.mode == Mode::bf16_emulated) {
+      g.X = I.Xr.data();
+      g.ldx = d.K;
+    }
+  }
+  const int64_t tm = (M + kTaskRows - 1) / kTaskRows, tp = (I.P + kTaskPanels - 1) / kTaskPanels;
+  const int64_t tasks = tm * tp;
+  const bool par = tasks > 1 && omp_get_max_threads() > 1 && M * d.N * d.K >= (int64_t(1) << 18);
+#pragma omp parallel if (par)
+  {
+    // bf16 activations: X -> Xb (or rounded f32 copy when the CPU lacks AVX512-BF16)
+    if (I.mode == Mode::bf16_hw) {
+#pragma omp for schedule(static)
+      for (int64_t r = 0; r < M; ++r)
+        to_bf16_rows_avx512(X, d.ldx, I.Xb.data(), I.Kp, r, r + 1, d.K);
+    } else if (I.mode == Mode::bf16_emulated) {
+#pragma omp for schedule(static)
+      for (int64_t r = 0; r < M; ++r)
+        for (int64_t k = 0; k < d.K; ++k) I.Xr[r * d.K + k] = bf16_round(X[r * d.ldx + k]);
+    }
+#pragma omp for schedule(static)
+    for (int64_t t = 0; t < tasks; ++t) {
+      const int64_t m0 = (t / tp) * kTaskRows, p0 = (t % tp) * kTaskPanels;
+      gemm(g, m0, std::min(M, m0 + kTaskRows), p0, std::min(I.P, p0 + kTaskPanels));
+    }
+  }
+}
+
+}  // namespace tmo::k

@@ -1,0 +1,446 @@
+// The dense kernels against plain double-precision references (support/ref_dense.h), on odd
+// shapes, strided operands, every epilogue, each ISA path the CPU has, 1 and 2 threads.
+#include <omp.h>
+
+#include <cmath>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "kernels/kernels.h"
+#include "support/alloc_counter.h"
+#include "support/ref_dense.h"
+#include "support/support.h"
+
+using namespace tmo;
+using namespace tmo::test;
+using k::Act;
+
+namespace {
+
+const Act kActs[] = {Act::none, Act::gelu,    Act::silu,   Act::quick_gelu,
+                     Act::relu, Act::relu_sq, Act::sigmoid};
+const char* act_name(Act a) {
+  const char* n[] = {"none", "gelu", "silu", "quick_gelu", "relu", "relu_sq", "sigmoid"};
+  return n[int(a)];
+}
+
+// Runs f under every ISA path the CPU has and 1 and 2 OpenMP threads.
+void each_config(const std::function<void()>& f) {
+  const k::Isa saved = k::isa();
+  const int saved_threads = omp_get_max_threads();
+  for (k::Isa i : {k::Isa::scalar, k::Isa::avx2, k::Isa::avx512}) {
+    if (int(i) > int(k::best_isa())) continue;
+    for (int t : {1, 2}) {
+      k::set_isa(i);
+      omp_set_num_threads(t);
+      SCOPED_TRACE(std::string("isa ") + k::isa_name(i) + ", threads " + std::to_string(t));
+      f();
+    }
+  }
+  k::set_isa(saved);
+  omp_set_num_threads(saved_threads);
+}
+
+// Column block (rows x cols) of a strided matrix, as a dense vector.
+std::vector<float> block(const float* p, int64_t ld, int64_t rows, int64_t cols) {
+  std::vector<float> v(size_t(rows * cols));
+  for (int64_t r = 0; r < rows; ++r)
+    for (int64_t c = 0; c < cols; ++c) v[size_t(r * cols + c)] = p[r * ld + c];
+  return v;
+}
+
+float bf16r(float x) { return k::bf16_to_f32(k::f32_to_bf16(x)); }
+
+}  // namespace
+
+// ------------------------------------------------------------------ matmul f32
+struct MMShape {
+  int64_t M, K, N;
+};
+const MMShape kShapes[] = {{1, 1, 1},     {1, 7, 33},    {2, 33, 7},  {37, 100, 33},
+                           {13, 64, 130}, {50, 200, 64}, {7, 16, 100}};
+
+TEST(Matmul, F32EveryEpilogueAndShape) {
+  each_config([] {
+    for (const MMShape& s : kShapes)
+      for (Act act : kActs)
+        for (int variant = 0; variant < 3; ++variant) {  // 0 plain, 1 bias, 2 bias + residual
+          SCOPED_TRACE("M " + std::to_string(s.M) + " K " + std::to_string(s.K) + " N " +
+                       std::to_string(s.N) + " act " + act_name(act) + " variant " +
+                       std::to_string(variant));
+          const uint32_t seed = uint32_t(s.M * 131 + s.K * 7 + s.N + variant);
+          auto W = random_floats(size_t(s.N * s.K), seed);
+          auto bias = random_floats(size_t(s.N), seed + 1);
+          auto X = random_floats(size_t(s.M * s.K), seed + 2);
+          auto R = random_floats(size_t(s.M * s.N), seed + 3);
+          k::MatmulDesc d;
+          d.max_M = s.M + 3;
+          d.K = s.K;
+          d.N = s.N;
+          d.bias = variant >= 1;
+          d.act = act;
+          d.residual = variant == 2;
+          k::Matmul mm(d, W.data(), d.bias ? bias.data() : nullptr);
+          std::vector<float> Y(size_t(s.M * s.N), -7.f);
+          mm.run(X.data(), Y.data(), s.M, d.residual ? R.data() : nullptr);
+          auto ref = ref_matmul(X.data(), s.K, W.data(), d.bias ? bias.data() : nullptr, s.M, s.K,
+                                s.N, act, d.residual ? R.data() : nullptr, s.N);
+          EXPECT_LT(rel_err(Y, ref), 1e-5);
+        }
+  });
+}
+
+TEST(Matmul, StridedAndInPlaceResidual) {
+  each_config([] {
+    const int64_t M = 37, K = 70, N = 45, ldx = 101, ldy = 77;
+    auto W = random_floats(size_t(N * K), 1);
+    auto bias = random_floats(size_t(N), 2);
+    auto Xbuf = random_floats(size_t(M * ldx), 3);
+    auto Ybuf = random_floats(size_t(M * ldy), 4);  // holds R in columns 5..5+N
+    const float* X = Xbuf.data() + 9;               // a column slice
+    float* Y = Ybuf.data() + 5;
+    auto R = block(Y, ldy, M, N);
+    auto untouched = Ybuf;
+    k::MatmulDesc d;
+    d.max_M = M;
+    d.K = K;
+    d.N = N;
+    d.ldx = ldx;
+    d.ldy = ldy;
+    d.bias = true;
+    d.act = Act::gelu;
+    d.residual = true;  // R aliases Y
+    k::Matmul mm(d, W.data(), bias.data());
+    mm.run(X, Y, M - 1, Y);  // M < max_M
+    auto ref = ref_matmul(X, ldx, W.data(), bias.data(), M - 1, K, N, Act::gelu, R.data(), N);
+    EXPECT_LT(rel_err(block(Y, ldy, M - 1, N), ref), 1e-5);
+    // nothing outside the (M-1) x N block was written
+    for (int64_t r = 0; r < M; ++r)
+      for (int64_t c = 0; c < ldy; ++c) {
+        const bool inside = r < M - 1 && c >= 5 && c < 5 + N;
+        if (!inside && r * ldy + c < int64_t(Ybuf.size())) {
+          ASSERT_EQ(Ybuf[size_t(r * ldy + c)], untouched[size_t(r * ldy + c)]) << r << "," << c;
+        }
+      }
+  });
+}
+
+// bf16: inputs are rounded to bf16 (8 significant bits: relative rounding error <= 2^-9
+// each), so a product x w carries relative error <= (1 + 2^-9)^2 - 1 < 2^-8 * 1.001, and the
+// sum's error is bounded by 2^-8 * 1.001 * sum_k |x_k w_k|, plus float32 accumulation
+// (<= K * 2^-24 * sum |x w|) and the bias rounding (none: bias stays f32). GELU's slope
+// is below 1.13, so the bound is multiplied by 1.13 after it. Checked element-wise, and
+// the result must also match, to float32 accuracy, the product of the rounded inputs.
+TEST(Matmul, Bf16WithinDerivedBound) {
+  each_config([] {
+    for (const MMShape& s : kShapes)
+      for (Act act : {Act::none, Act::gelu}) {
+        SCOPED_TRACE("M " + std::to_string(s.M) + " K " + std::to_string(s.K) + " N " +
+                     std::to_string(s.N) + " act " + act_name(act));
+        auto W = random_floats(size_t(s.N * s.K), uint32_t(s.K + 11));
+        auto bias = random_floats(size_t(s.N), 12);
+        auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 13), -3.f, 3.f);
+        auto R = random_floats(size_t(s.M * s.N), 14);
+        k::MatmulDesc d;
+        d.max_M = s.M;
+        d.K = s.K;
+        d.N = s.N;
+        d.bias = true;
+        d.act = act;
+        d.residual = true;
+        d.wtype = k::WType::bf16;
+        k::Matmul mm(d, W.data(), bias.data());
+        std::vector<float> Y(size_t(s.M * s.N));
+        mm.run(X.data(), Y.data(), s.M, R.data());
+        auto ref =
+            ref_matmul(X.data(), s.K, W.data(), bias.data(), s.M, s.K, s.N, act, R.data(), s.N);
+        const double slope = act == Act::gelu ? 1.13 : 1.0;
+        for (int64_t m = 0; m < s.M; ++m)
+          for (int64_t n = 0; n < s.N; ++n) {
+            double sabs = 0;
+            for (int64_t kk = 0; kk < s.K; ++kk)
+              sabs += std::fabs(double(X[size_t(m * s.K + kk)]) * W[size_t(n * s.K + kk)]);
+            const double bound =
+                slope * (1.001 * std::ldexp(1.0, -8) + s.K * std::ldexp(1.0, -24)) * sabs + 1e-6;
+            ASSERT_LE(std::fabs(Y[size_t(m * s.N + n)] - ref[size_t(m * s.N + n)]), bound)
+                << "m " << m << " n " << n;
+          }
+        std::vector<float> Xr(X.size()), Wr(W.size());
+        for (size_t i = 0; i < X.size(); ++i) Xr[i] = bf16r(X[i]);
+        for (size_t i = 0; i < W.size(); ++i) Wr[i] = bf16r(W[i]);
+        auto ref_r =
+            ref_matmul(Xr.data(), s.K, Wr.data(), bias.data(), s.M, s.K, s.N, act, R.data(), s.N);
+        EXPECT_LT(rel_err(Y, ref_r), 1e-5);
+      }
+  });
+}
+
+TEST(Matmul, RejectsBadArguments) {
+  k::MatmulDesc d;
+  d.max_M = 4;
+  d.K = 3;
+  d.N = 2;
+  std::vector<float> W(6, 1.f), X(12, 1.f), Y(8);
+  k::Matmul mm(d, W.data(), nullptr);
+  EXPECT_THROW(mm.run(X.data(), Y.data(), 5), Error);
+  d.K = 0;
+  EXPECT_THROW(k::Matmul(d, W.data(), nullptr), Error);
+}
+
+// ------------------------------------------------------------------ allocations
+TEST(AllocCounter, CountsNewAndMalloc) {
+  // volatile sinks: the compiler may not elide these allocations
+  static int* volatile ip;
+  static void* volatile vp;
+  int64_t after_new, after_malloc;
+  {
+    AllocCounter c;
+    ip = new int(3);
+    delete ip;
+    after_new = c.count();
+    vp = std::malloc(16);
+    std::free(vp);
+    after_malloc = c.count();
+  }
+  EXPECT_EQ(after_new, 1);
+  EXPECT_EQ(after_malloc, AllocCounter::counts_malloc() ? 2 : 1);
+}
+
+TEST(Matmul, RunMakesNoHeapAllocationAfterWarmUp) {
+  for (k::WType wt : {k::WType::f32, k::WType::bf16})
+    for (int t : {1, 2}) {
+      omp_set_num_threads(t);
+      const int64_t M = 420, K = 256, N = 300;
+      auto W = random_floats(size_t(N * K), 5);
+      auto X = random_floats(size_t(M * K), 6);
+      std::vector<float> Y(size_t(M * N), 0.f);
+      k::MatmulDesc d;
+      d.max_M = M;
+      d.K = K;
+      d.N = N;
+      d.act = Act::gelu;
+      d.residual = true;
+      d.wtype = wt;
+      k::Matmul mm(d, W.data(), nullptr);
+      mm.run(X.data(), Y.data(), M, Y.data());  // warm-up (OpenMP team, thread stacks)
+      mm.run(X.data(), Y.data(), 1, Y.data());
+      AllocCounter c;
+      for (int i = 0; i < 50; ++i) mm.run(X.data(), Y.data(), i % 2 ? M : 1, Y.data());
+      EXPECT_EQ(c.count(), 0) << "threads " << t << " bf16 " << (wt == k::WType::bf16);
+    }
+  omp_set_num_threads(2);
+}
+
+TEST(Attention, NoHeapAllocationAfterWarmUp) {
+  k::AttnDesc d;
+  d.B = 2;
+  d.Nq = d.Nk = 100;
+  d.H = 4;
+  d.dh = 64;
+  d.zero_attn = true;
+  const size_t n = size_t(d.B * d.Nq * d.H * d.dh);
+  auto q = random_floats(n, 1), kk = random_floats(n, 2), v = random_floats(n, 3);
+  std::vector<float> o(n);
+  k::attention(d, q.data(), kk.data(), v.data(), o.data(), nullptr);
+  AllocCounter c;
+  for (int i = 0; i < 10; ++i) k::attention(d, q.data(), kk.data(), v.data(), o.data(), nullptr);
+  EXPECT_EQ(c.count(), 0);
+}
+
+// ------------------------------------------------------------------ norms
+TEST(Norms, LayerNorm) {
+  each_config([] {
+    for (int64_t rows : {1, 2, 37})
+      for (int64_t C : {1, 7, 33, 100, 1024})
+        for (int affine = 0; affine < 2; ++affine) {
+          SCOPED_TRACE("rows " + std::to_string(rows) + " C " + std::to_string(C));
+          const int64_t ld = C + 3;
+          auto x = random_floats(size_t(rows * ld), uint32_t(rows + C), -2.f, 5.f);
+          auto g = random_floats(size_t(C), 1), b = random_floats(size_t(C), 2);
+          const float* gp = affine ? g.data() : nullptr;
+          const float* bp = affine ? b.data() : nullptr;
+          auto ref = ref_layernorm(x.data(), ld, rows, C, gp, bp, 1e-5);
+          std::vector<float> y(size_t(rows * C));
+          k::layernorm(x.data(), ld, y.data(), C, rows, C, gp, bp, 1e-5f);
+          EXPECT_LT(rel_err(y, ref), 1e-5);
+          k::layernorm(x.data(), ld, x.data(), ld, rows, C, gp, bp, 1e-5f);  // in place
+          EXPECT_LT(rel_err(block(x.data(), ld, rows, C), ref), 1e-5);
+        }
+  });
+}
+
+TEST(Norms, AdaLN) {
+  each_config([] {
+    for (int64_t rows : {1, 2, 37})
+      for (int64_t C : {7, 33, 512})
+        for (bool silu : {false, true}) {
+          const int64_t per = rows == 37 ? 19 : 1, items = (rows + per - 1) / per,
+                        ld_ss = 2 * C + 5;
+          auto x = random_floats(size_t(rows * C), uint32_t(C), -3.f, 3.f);
+          auto ss = random_floats(size_t(items * ld_ss), 9);
+          auto ref = ref_adaln(x.data(), C, rows, C, per, ss.data(), ld_ss, 1e-6, silu);
+          std::vector<float> y(size_t(rows * C));
+          k::adaln(x.data(), C, y.data(), C, rows, C, per, ss.data(), ld_ss, 1e-6f, silu);
+          EXPECT_LT(rel_err(y, ref), 1e-5) << rows << " " << C << " " << silu;
+        }
+  });
+}
+
+TEST(Norms, GroupNorm) {
+  each_config([] {
+    for (int64_t rows : {1, 2, 37})
+      for (auto [C, G] : {std::pair<int64_t, int64_t>{256, 4}, {33, 3}, {7, 1}, {64, 64}}) {
+        auto x = random_floats(size_t(rows * C), uint32_t(C + G), -1.f, 4.f);
+        auto g = random_floats(size_t(C), 3), b = random_floats(size_t(C), 4);
+        auto ref = ref_groupnorm(x.data(), C, rows, C, G, g.data(), b.data(), 64e-5);
+        std::vector<float> y(size_t(rows * C));
+        k::groupnorm(x.data(), C, y.data(), C, rows, C, G, g.data(), b.data(), 64e-5f);
+        EXPECT_LT(rel_err(y, ref), 1e-5) << rows << " " << C << " " << G;
+      }
+  });
+  std::vector<float> x(10);
+  EXPECT_THROW(k::groupnorm(x.data(), 10, x.data(), 10, 1, 10, 3, nullptr, nullptr, 1e-5f), Error);
+}
+
+// ------------------------------------------------------------------ element-wise
+TEST(Elementwise, ActivationMulActAxpbyAddRow) {
+  each_config([] {
+    for (int64_t rows : {1, 2, 37})
+      for (int64_t cols : {1, 7, 33, 100}) {
+        const int64_t ld = cols + 2;
+        auto x = random_floats(size_t(rows * ld), uint32_t(cols), -6.f, 6.f);
+        auto g = random_floats(size_t(rows * ld), uint32_t(cols + 1), -6.f, 6.f);
+        for (Act act : kActs) {
+          std::vector<float> ref(size_t(rows * cols)), ref2(size_t(rows * cols));
+          for (int64_t r = 0; r < rows; ++r)
+            for (int64_t c = 0; c < cols; ++c) {
+              ref[size_t(r * cols + c)] = float(ref_act(x[size_t(r * ld + c)], act));
+              ref2[size_t(r * cols + c)] =
+                  float(x[size_t(r * ld + c)] * ref_act(g[size_t(r * ld + c)], act));
+            }
+          auto y = x;
+          k::activation(y.data(), ld, rows, cols, act);
+          EXPECT_LT(rel_err(block(y.data(), ld, rows, cols), ref), 1e-5) << act_name(act);
+          std::vector<float> z(size_t(rows * cols));
+          k::mul_act(x.data(), ld, g.data(), ld, z.data(), cols, rows, cols, act);
+          EXPECT_LT(rel_err(z, ref2), 1e-5) << act_name(act);
+        }
+        // axpby in place on a, add_row in place
+        std::vector<float> ref(size_t(rows * cols)), ref2(size_t(rows * cols));
+        for (int64_t r = 0; r < rows; ++r)
+          for (int64_t c = 0; c < cols; ++c) {
+            ref[size_t(r * cols + c)] =
+                float(0.7 * x[size_t(r * ld + c)] - 1.3 * double(g[size_t(r * ld + c)]));
+            ref2[size_t(r * cols + c)] = x[size_t(r * ld + c)] + g[size_t(c)];
+          }
+        auto a = x;
+        k::axpby(0.7f, a.data(), ld, -1.3f, g.data(), ld, a.data(), ld, rows, cols);
+        EXPECT_LT(rel_err(block(a.data(), ld, rows, cols), ref), 1e-5);
+        auto b = x;
+        k::add_row(b.data(), ld, g.data(), b.data(), ld, rows, cols);
+        EXPECT_LT(rel_err(block(b.data(), ld, rows, cols), ref2), 1e-6);
+      }
+  });
+}
+
+TEST(Elementwise, Softmax) {
+  each_config([] {
+    for (int64_t rows : {1, 2, 37})
+      for (int64_t cols : {1, 7, 33, 100, 421}) {
+        const int64_t ld = cols + 1;
+        auto x = random_floats(size_t(rows * ld), uint32_t(cols), -30.f, 30.f);
+        auto ref = ref_softmax(x.data(), ld, rows, cols);
+        k::softmax_rows(x.data(), ld, rows, cols);
+        EXPECT_LT(rel_err(block(x.data(), ld, rows, cols), ref), 1e-5) << rows << " " << cols;
+      }
+  });
+}
+
+TEST(Elementwise, Softplus) {
+  for (float x : {-30.f, -5.f, -1.f, 0.f, 0.5f, 3.f, 19.9f, 20.f, 20.1f, 50.f}) {
+    const double ref = x > 20 ? x : std::log1p(std::exp(double(x)));
+    EXPECT_NEAR(k::softplus(x), ref, 1e-6 * std::max(1.0, std::fabs(ref))) << x;
+  }
+}
+
+// ------------------------------------------------------------------ attention
+struct AttnCase {
+  int64_t B, Nq, Nk, H, dh;
+  bool zero_attn, causal, mask, strided;
+};
+
+TEST(Attention, MatchesReference) {
+  const AttnCase cases[] = {
+      {1, 1, 1, 1, 8, false, false, false, false},  {1, 2, 2, 1, 64, true, false, false, false},
+      {2, 37, 37, 3, 64, true, false, true, true},  {1, 37, 130, 2, 8, false, false, false, true},
+      {2, 70, 70, 4, 64, false, true, false, true}, {2, 20, 77, 2, 7, true, false, true, false},
+      {1, 77, 77, 2, 33, false, true, true, false}, {2, 130, 65, 1, 64, true, true, true, true},
+      {2, 5, 200, 4, 64, false, false, true, false}};
+  each_config([&] {
+    for (const AttnCase& c : cases) {
+      SCOPED_TRACE("B " + std::to_string(c.B) + " Nq " + std::to_string(c.Nq) + " Nk " +
+                   std::to_string(c.Nk) + " H " + std::to_string(c.H) + " dh " +
+                   std::to_string(c.dh) + " zero " + std::to_string(c.zero_attn) + " causal " +
+                   std::to_string(c.causal) + " mask " + std::to_string(c.mask));
+      const int64_t hd = c.H * c.dh;
+      k::AttnDesc d;
+      d.B = c.B;
+      d.Nq = c.Nq;
+      d.Nk = c.Nk;
+      d.H = c.H;
+      d.dh = c.dh;
+      d.zero_attn = c.zero_attn;
+      d.causal = c.causal;
+      // strided: q, k, v are the thirds of one fused (Nq = Nk) buffer, or of wider ones
+      const int64_t ld = c.strided ? 3 * hd + 1 : hd;
+      d.ldq = d.ldk = d.ldv = ld;
+      d.ldo = c.strided ? hd + 5 : hd;
+      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -2.f, 2.f);
+      auto kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
+      auto vb = random_floats(size_t(c.B * c.Nk * ld), 3);
+      const float* q = qb.data() + (c.strided ? 1 : 0);
+      const float* kk = kb.data() + (c.strided ? hd + 1 : 0);
+      const float* v = vb.data() + (c.strided ? 2 * hd : 0);
+      std::vector<int32_t> valid;
+      for (int64_t b = 0; b < c.B; ++b)
+        valid.push_back(int32_t(std::max<int64_t>(1, c.Nk - 3 - 17 * b)));
+      if (c.mask && c.B > 1 && c.zero_attn) valid[1] = 0;  // all masked: only the zero key
+      const int32_t* kv = c.mask ? valid.data() : nullptr;
+      std::vector<float> o(size_t(c.B * c.Nq * d.ldo), 0.f);
+      k::attention(d, q, kk, v, o.data(), kv);
+      auto ref = ref_attention(d, q, kk, v, kv);
+      EXPECT_LT(rel_err(block(o.data(), d.ldo, c.B * c.Nq, hd), ref), 1e-5);
+    }
+  });
+}
+
+// ------------------------------------------------------------------ conv1d
+TEST(Conv1d, MatchesReference) {
+  each_config([] {
+    for (int64_t Kw : {1, 3})
+      for (int64_t dil : {1, 2})
+        for (int64_t T : {1, 2, 37})
+          for (int variant = 0; variant < 2; ++variant) {
+            k::Conv1dDesc d;
+            d.B = 2;
+            d.max_T = 40;
+            d.Cin = 7;
+            d.Cout = 33;
+            d.Kw = Kw;
+            d.dil = dil;
+            d.act = variant ? Act::silu : Act::none;
+            d.residual = variant == 1;
+            auto W = random_floats(size_t(d.Cout * d.Cin * Kw), 1);
+            auto bias = random_floats(size_t(d.Cout), 2);
+            auto x = random_floats(size_t(d.B * T * d.Cin), 3);
+            auto R = random_floats(size_t(d.B * T * d.Cout), 4);
+            k::Conv1d conv(d, W.data(), bias.data());
+            std::vector<float> scratch(conv.scratch_floats()), y(size_t(d.B * T * d.Cout));
+            conv.run(x.data(), y.data(), T, scratch.data(), d.residual ? R.data() : nullptr);
+            auto ref =
+                ref_conv1d(d, T, x.data(), W.data(), bias.data(), d.residual ? R.data() : nullptr);
+            EXPECT_LT(rel_err(y, ref), 1e-5) << Kw << " " << dil << " " << T << " " << variant;
+          }
+  });
+}
