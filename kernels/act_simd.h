@@ -4,6 +4,7 @@
 // (_mm512_undefined_ps) as maybe-uninitialized when xsimd inlines them: a false positive.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #pragma GCC diagnostic ignored "-Wuninitialized"
+#include <type_traits>
 #include <xsimd/xsimd.hpp>
 
 #include "kernels/act.h"
@@ -37,6 +38,7 @@ inline xsimd::batch<float, A> act_vec(xsimd::batch<float, A> x, Act a) {
 // Largest element of a batch.
 template <class A>
 inline float hmax(xsimd::batch<float, A> v) {
+  if constexpr (std::is_same_v<A, xsimd::avx512f>) return _mm512_reduce_max_ps(v);
   alignas(64) float t[xsimd::batch<float, A>::size];
   v.store_aligned(t);
   float m = t[0];

@@ -148,18 +148,16 @@ struct Attn {
       const float* kr = k + (b * d.Nk + m) * d.ldk + h * dh;
       for (int64_t c = 0; c < dh; ++c) s.kt[c * Nkp + m] = kr[c];
     }
-    // V rows as they are when dh fills whole vectors, else copied with zero padding
-    const float* vb = v + b * d.Nk * d.ldv + h * dh;
-    int64_t ldv = d.ldv;
-    if (dhp != dh) {
-      AttnScratch::fit(s.vp, size_t(std::max<int64_t>(nk, 1) * dhp));
-      for (int64_t m = 0; m < nk; ++m) {
-        std::copy(vb + m * d.ldv, vb + m * d.ldv + dh, s.vp.data() + m * dhp);
-        std::fill(s.vp.data() + m * dhp + dh, s.vp.data() + (m + 1) * dhp, 0.f);
-      }
-      vb = s.vp.data();
-      ldv = dhp;
+    // V rows copied contiguous (and zero-padded to dhp): the originals are strided slices
+    // whose rows would each sit on their own page
+    AttnScratch::fit(s.vp, size_t(std::max<int64_t>(nk, 1) * dhp));
+    const float* vsrc = v + b * d.Nk * d.ldv + h * dh;
+    for (int64_t m = 0; m < nk; ++m) {
+      std::copy(vsrc + m * d.ldv, vsrc + m * d.ldv + dh, s.vp.data() + m * dhp);
+      std::fill(s.vp.data() + m * dhp + dh, s.vp.data() + (m + 1) * dhp, 0.f);
     }
+    const float* vb = s.vp.data();
+    const int64_t ldv = dhp;
     int64_t n = n0;
     for (; n + 6 <= n1; n += 6) rows<6>(d, q, vb, ldv, o, b, h, n, nk, dhp, s);
     switch (n1 - n) {

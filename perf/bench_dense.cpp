@@ -1,0 +1,137 @@
+// Dense kernel rates (2 OpenMP threads). Targets, read against peak_fma/2 of the same run:
+//   matmul_f32 >= 80 % of peak; matmul_bf16 >= 1.6 x matmul_f32; attention >= 50 % of peak.
+#include <benchmark/benchmark.h>
+#include <omp.h>
+
+#include <cstdlib>
+#include <random>
+#include <vector>
+
+#include "kernels/kernels.h"
+
+namespace {
+using namespace tmo;
+
+// 2 threads, or $TMO_BENCH_THREADS (a loaded machine is easier to read single-threaded).
+void set_threads() {
+  const char* e = std::getenv("TMO_BENCH_THREADS");
+  omp_set_num_threads(e && *e ? std::atoi(e) : 2);
+}
+
+std::vector<float> rnd(size_t n, uint32_t seed) {
+  std::mt19937 g(seed);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  std::vector<float> v(n);
+  for (float& x : v) x = u(g);
+  return v;
+}
+
+void matmul(benchmark::State& st, k::WType wt) {
+  set_threads();
+  const int64_t M = st.range(0), K = st.range(1), N = st.range(2);
+  auto W = rnd(size_t(N * K), 1), X = rnd(size_t(M * K), 2), b = rnd(size_t(N), 3);
+  std::vector<float> Y(size_t(M * N));
+  k::MatmulDesc d;
+  d.max_M = M;
+  d.K = K;
+  d.N = N;
+  d.bias = true;
+  d.wtype = wt;
+  k::Matmul mm(d, W.data(), b.data());
+  st.SetLabel(mm.impl_name());
+  for (auto _ : st) {
+    mm.run(X.data(), Y.data(), M);
+    benchmark::ClobberMemory();
+  }
+  st.counters["FLOP/s"] =
+      benchmark::Counter(2.0 * M * K * N, benchmark::Counter::kIsIterationInvariantRate);
+}
+void matmul_f32(benchmark::State& st) { matmul(st, k::WType::f32); }
+void matmul_bf16(benchmark::State& st) { matmul(st, k::WType::bf16); }
+#define TMO_MM_ARGS             \
+  ArgNames({"M", "K", "N"})     \
+      ->Args({840, 1024, 3072}) \
+      ->Args({840, 1024, 1024}) \
+      ->Args({840, 1024, 2048}) \
+      ->Args({840, 2048, 1024}) \
+      ->Args({420, 1024, 512})  \
+      ->Args({420, 1536, 512})  \
+      ->Args({420, 512, 512})   \
+      ->UseRealTime()
+BENCHMARK(matmul_f32)->TMO_MM_ARGS;
+BENCHMARK(matmul_bf16)->TMO_MM_ARGS;
+
+void attention(benchmark::State& st) {
+  set_threads();
+  k::AttnDesc d;
+  d.B = 2;
+  d.Nq = d.Nk = 420;
+  d.H = 16;
+  d.dh = 64;
+  d.zero_attn = true;
+  d.ldq = d.ldk = d.ldv = 3 * 1024;  // slices of a fused QKV buffer
+  std::vector<float> qkv = rnd(size_t(d.B * d.Nq * 3 * 1024), 4), o(size_t(d.B * d.Nq * 1024));
+  for (auto _ : st) {
+    k::attention(d, qkv.data(), qkv.data() + 1024, qkv.data() + 2048, o.data(), nullptr);
+    benchmark::ClobberMemory();
+  }
+  st.counters["FLOP/s"] = benchmark::Counter(4.0 * d.B * d.H * d.Nq * d.Nk * d.dh,
+                                             benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(attention)->UseRealTime();
+
+void layernorm(benchmark::State& st) {
+  set_threads();
+  const int64_t R = 840, C = 1024;
+  auto x = rnd(size_t(R * C), 5), g = rnd(size_t(C), 6), b = rnd(size_t(C), 7);
+  std::vector<float> y(size_t(R * C));
+  for (auto _ : st) {
+    k::layernorm(x.data(), C, y.data(), C, R, C, g.data(), b.data(), 1e-5f);
+    benchmark::ClobberMemory();
+  }
+  st.counters["bytes/s"] =
+      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(layernorm)->UseRealTime();
+
+void adaln(benchmark::State& st) {
+  set_threads();
+  const int64_t R = 840, C = 1024;
+  auto x = rnd(size_t(R * C), 5), ss = rnd(size_t(2 * 2 * C), 6);
+  std::vector<float> y(size_t(R * C));
+  for (auto _ : st) {
+    k::adaln(x.data(), C, y.data(), C, R, C, R / 2, ss.data(), 2 * C, 1e-5f, true);
+    benchmark::ClobberMemory();
+  }
+  st.counters["bytes/s"] =
+      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(adaln)->UseRealTime();
+
+void softmax(benchmark::State& st) {
+  set_threads();
+  const int64_t R = 16 * 420, C = 421;
+  auto x = rnd(size_t(R * C), 8);
+  for (auto _ : st) {
+    k::softmax_rows(x.data(), C, R, C);
+    benchmark::ClobberMemory();
+  }
+  st.counters["bytes/s"] =
+      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(softmax)->UseRealTime();
+
+void gelu(benchmark::State& st) {
+  set_threads();
+  const int64_t R = 840, C = 2048;
+  auto x = rnd(size_t(R * C), 9);
+  for (auto _ : st) {
+    k::activation(x.data(), C, R, C, k::Act::gelu);
+    benchmark::ClobberMemory();
+  }
+  st.counters["bytes/s"] =
+      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(gelu)->UseRealTime();
+
+}  // namespace
