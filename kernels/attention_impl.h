@@ -2,7 +2,7 @@
 // For one (item b, head h, rows n0..n1) task, K^T (dh x Nkp, zero-padded) and, if dh is not
 // a multiple of the vector width, V (Nk x dhp) are packed once into thread-local scratch.
 // Then per tile of MR query rows and per block of KB = 64 keys:
-//   S[i][j]  = scale * q[n0+i] . k[j0+j]           (Tile microkernel, q broadcast, K^T rows)
+//   S[i][j]  = (scale q[n0+i]) . k[j0+j]           (Tile microkernel, q broadcast, K^T rows)
 //   masked:  S = -inf for keys j >= lim_i (kv_valid, causal)
 //   m_i'     = max(m_i, max_j S[i][j]);  alpha = exp(m_i - m_i')
 //   P[i][j]  = exp(S[i][j] - m_i');  l_i = alpha l_i + sum_j P[i][j];  O_i = alpha O_i + P V
@@ -23,7 +23,7 @@ namespace tmo::k::detail {
 constexpr int64_t kKeyBlock = 64;
 
 struct AttnScratch {
-  std::vector<float> kt, vp, s, o, m, l;
+  std::vector<float> kt, vp, s, o, q;
   // Grows only: after the first call with the largest shape, no allocation.
   static void fit(std::vector<float>& v, size_t n) {
     if (v.size() < n) v.resize(n);
@@ -40,11 +40,12 @@ struct Attn {
   static void chunk(bool accumulate, int64_t K, const float* a, int64_t lda, const float* b,
                     int64_t ldb, float* c, int64_t ldc) {
     Tile<A, MR, NV> t;
-    if (accumulate)
+    if (accumulate) {
       t.load(c, ldc);
-    else
-      t.zero();
-    t.fma(K, a, lda, b, ldb);
+      t.fma(K, a, lda, b, ldb);
+    } else {
+      t.mul(K, a, lda, b, ldb);
+    }
     t.store_raw(c, ldc);
   }
   template <int MR>
@@ -74,45 +75,45 @@ struct Attn {
                    int64_t b, int64_t h, int64_t n, int64_t nk, int64_t dhp, AttnScratch& s) {
     const int64_t dh = d.dh, Nkp = (nk + kKeyBlock - 1) / kKeyBlock * kKeyBlock;
     int64_t lim[MR], maxlim = 0;
+    float m[MR], l[MR];
     for (int i = 0; i < MR; ++i) {
       lim[i] = d.causal ? std::min(nk, n + i + 1) : nk;
       maxlim = std::max(maxlim, lim[i]);
-      s.m[i] = d.zero_attn ? 0.f : -INFINITY;
-      s.l[i] = d.zero_attn ? 1.f : 0.f;
+      m[i] = d.zero_attn ? 0.f : -INFINITY;
+      l[i] = d.zero_attn ? 1.f : 0.f;
     }
     float* O = s.o.data();
     float* S = s.s.data();
+    float* Q = s.q.data();  // scale * q rows, contiguous (dh apart)
     std::fill(O, O + MR * dhp, 0.f);
-    const float* qr = q + (b * d.Nq + n) * d.ldq + h * dh;
+    for (int i = 0; i < MR; ++i) {
+      const float* qr = q + (b * d.Nq + n + i) * d.ldq + h * dh;
+      for (int64_t c = 0; c < dh; ++c) Q[i * dh + c] = qr[c] * d.scale;
+    }
     for (int64_t j0 = 0; j0 < maxlim; j0 += kKeyBlock) {
-      const int64_t kb = std::min(kKeyBlock, maxlim - j0);
-      product<MR>(false, dh, qr, d.ldq, s.kt.data() + j0, Nkp, S, kKeyBlock, kKeyBlock);
+      const int64_t kb = std::min(kKeyBlock, maxlim - j0), kc = (kb + W - 1) / W * W;
+      product<MR>(false, dh, Q, dh, s.kt.data() + j0, Nkp, S, kKeyBlock, kc);
       for (int i = 0; i < MR; ++i) {
         float* si = S + i * kKeyBlock;
-        const int64_t valid = std::max<int64_t>(0, std::min(kKeyBlock, lim[i] - j0));
-        for (int64_t j = valid; j < kKeyBlock; ++j) si[j] = -INFINITY;
-        const B sc(d.scale);
+        const int64_t valid = std::max<int64_t>(0, std::min(kc, lim[i] - j0));
+        for (int64_t j = valid; j < kc; ++j) si[j] = -INFINITY;
         B vm(-INFINITY);
-        for (int64_t j = 0; j < kKeyBlock; j += W) {
-          const B x = B::load_unaligned(si + j) * sc;
-          x.store_unaligned(si + j);
-          vm = xsimd::max(vm, x);
-        }
-        const float mnew = std::max(s.m[i], hmax<A>(vm));
+        for (int64_t j = 0; j < kc; j += W) vm = xsimd::max(vm, B::load_unaligned(si + j));
+        const float mnew = std::max(m[i], hmax<A>(vm));
         if (mnew == -INFINITY) {  // nothing unmasked yet: P = 0
-          std::fill(si, si + kKeyBlock, 0.f);
+          std::fill(si, si + kc, 0.f);
           continue;
         }
-        const float alpha = std::exp(s.m[i] - mnew);
+        const float alpha = std::exp(m[i] - mnew);
         const B bm(mnew);
         B sum(0.f);
-        for (int64_t j = 0; j < kKeyBlock; j += W) {
+        for (int64_t j = 0; j < kc; j += W) {
           const B p = xsimd::exp(B::load_unaligned(si + j) - bm);
           p.store_unaligned(si + j);
           sum += p;
         }
-        s.l[i] = s.l[i] * alpha + xsimd::hadd(sum);
-        s.m[i] = mnew;
+        l[i] = l[i] * alpha + xsimd::hadd(sum);
+        m[i] = mnew;
         if (alpha != 1.f) {
           const B ba(alpha);
           for (int64_t c = 0; c < dhp; c += W)
@@ -122,25 +123,37 @@ struct Attn {
       product<MR>(true, kb, S, kKeyBlock, v + j0 * ldv, ldv, O, dhp, dhp);
     }
     for (int i = 0; i < MR; ++i) {
-      const float inv = s.l[i] > 0.f ? 1.f / s.l[i] : 0.f;
+      const float inv = l[i] > 0.f ? 1.f / l[i] : 0.f;
       float* orow = o + (b * d.Nq + n + i) * d.ldo + h * dh;
       for (int64_t c = 0; c < dh; ++c) orow[c] = O[i * dhp + c] * inv;
     }
   }
 
-  // Rows [n0, n1) of item b, head h.
+  static AttnScratch& scratch() {
+    static thread_local AttnScratch s;
+    return s;
+  }
+  // Sizes the calling thread's scratch for any item of d (so that no later call allocates,
+  // whichever tasks the thread happens to get).
+  static void prepare(const AttnDesc& d) {
+    AttnScratch& s = scratch();
+    const int64_t Nkp = (d.Nk + kKeyBlock - 1) / kKeyBlock * kKeyBlock;
+    const int64_t dhp = (d.dh + W - 1) / W * W;
+    AttnScratch::fit(s.kt, size_t(d.dh * Nkp));
+    AttnScratch::fit(s.vp, size_t(d.Nk * dhp));
+    AttnScratch::fit(s.s, size_t(6 * kKeyBlock));
+    AttnScratch::fit(s.o, size_t(6 * dhp));
+    AttnScratch::fit(s.q, size_t(6 * d.dh));
+  }
+
+  // Rows [n0, n1) of item b, head h (scratch prepared).
   static void task(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
                    const int32_t* kv_valid, int64_t b, int64_t h, int64_t n0, int64_t n1) {
-    static thread_local AttnScratch s;
+    AttnScratch& s = scratch();
     const int64_t dh = d.dh;
     const int64_t nk = kv_valid ? std::clamp<int64_t>(kv_valid[b], 0, d.Nk) : d.Nk;
     const int64_t Nkp = (nk + kKeyBlock - 1) / kKeyBlock * kKeyBlock;
     const int64_t dhp = (dh + W - 1) / W * W;
-    AttnScratch::fit(s.kt, size_t(dh * std::max<int64_t>(Nkp, kKeyBlock)));
-    AttnScratch::fit(s.s, size_t(6 * kKeyBlock));
-    AttnScratch::fit(s.o, size_t(6 * dhp));
-    AttnScratch::fit(s.m, 6);
-    AttnScratch::fit(s.l, 6);
     // K^T[c][m] = k[b, m, h*dh + c], zero for m >= nk
     for (int64_t c = 0; c < dh; ++c)
       std::fill(s.kt.data() + c * Nkp + nk, s.kt.data() + (c + 1) * Nkp, 0.f);
@@ -193,10 +206,14 @@ void attention_run(const AttnDesc& d, const float* q, const float* k, const floa
   const int64_t step = (rows + 5) / 6 * 6;
   chunks = (d.Nq + step - 1) / step;
   const int64_t tasks = bh * chunks;
-#pragma omp parallel for schedule(dynamic, 1) if (threads > 1 && tasks > 1)
-  for (int64_t t = 0; t < tasks; ++t) {
-    const int64_t b = t / (d.H * chunks), h = (t / chunks) % d.H, c = t % chunks;
-    Attn<A, NVmax>::task(d, q, k, v, o, kv_valid, b, h, c * step, std::min(d.Nq, (c + 1) * step));
+#pragma omp parallel if (threads > 1 && tasks > 1)
+  {
+    Attn<A, NVmax>::prepare(d);
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t t = 0; t < tasks; ++t) {
+      const int64_t b = t / (d.H * chunks), h = (t / chunks) % d.H, c = t % chunks;
+      Attn<A, NVmax>::task(d, q, k, v, o, kv_valid, b, h, c * step, std::min(d.Nq, (c + 1) * step));
+    }
   }
 }
 

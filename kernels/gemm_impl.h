@@ -30,6 +30,14 @@ struct Tile {
     for (int r = 0; r < MR; ++r)
       for (int j = 0; j < NV; ++j) acc[r][j].store_unaligned(c + r * ldc + j * W);
   }
+  // acc = a (MR x K, K >= 1) * b: the first step multiplies (no zeroing pass over acc)
+  void mul(int64_t K, const float* a, int64_t lda, const float* b, int64_t ldb) {
+    for (int j = 0; j < NV; ++j) {
+      const B bv = B::load_unaligned(b + j * W);
+      for (int r = 0; r < MR; ++r) acc[r][j] = B(a[r * lda]) * bv;
+    }
+    fma(K - 1, a + 1, lda, b + ldb, ldb);
+  }
   // acc += a (MR x K, row stride lda) * b (K x NV*W, row stride ldb)
   void fma(int64_t K, const float* a, int64_t lda, const float* b, int64_t ldb) {
     for (int64_t k = 0; k < K; ++k) {
@@ -82,16 +90,14 @@ void gemm_f32_panel_rows(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p) {
     int64_t m = m0;
     for (; m + MR <= m1; m += MR) {
       T t;
-      t.zero();
-      t.fma(g.K, g.X + m * g.ldx, g.ldx, panel + c0, kPanel);
+      t.mul(g.K, g.X + m * g.ldx, g.ldx, panel + c0, kPanel);
       t.store(g.Y + m * g.ldy + n0, g.ldy, ncols, g.bias + n0, g.act,
               g.R ? g.R + m * g.ldr + n0 : nullptr, g.ldr);
     }
     // leftover rows, one at a time
     for (; m < m1; ++m) {
       Tile<A, 1, NV> t;
-      t.zero();
-      t.fma(g.K, g.X + m * g.ldx, g.ldx, panel + c0, kPanel);
+      t.mul(g.K, g.X + m * g.ldx, g.ldx, panel + c0, kPanel);
       t.store(g.Y + m * g.ldy + n0, g.ldy, ncols, g.bias + n0, g.act,
               g.R ? g.R + m * g.ldr + n0 : nullptr, g.ldr);
     }

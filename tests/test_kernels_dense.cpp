@@ -444,3 +444,35 @@ TEST(Conv1d, MatchesReference) {
           }
   });
 }
+
+TEST(Kernels, ConvNormsElementwiseMakeNoHeapAllocation) {
+  omp_set_num_threads(2);
+  const int64_t B = 2, T = 210, C = 512;
+  k::Conv1dDesc cd;
+  cd.B = B;
+  cd.max_T = T;
+  cd.Cin = C;
+  cd.Cout = C;
+  cd.Kw = 3;
+  cd.act = Act::silu;
+  auto W = random_floats(size_t(C * C * 3), 1), bias = random_floats(size_t(C), 2);
+  auto x = random_floats(size_t(B * T * C), 3), ss = random_floats(size_t(B * 2 * C), 4);
+  std::vector<float> y(x.size()), z(x.size());
+  k::Conv1d conv(cd, W.data(), bias.data());
+  std::vector<float> scratch(conv.scratch_floats());
+  auto round = [&] {
+    conv.run(x.data(), y.data(), T, scratch.data());
+    k::layernorm(y.data(), C, z.data(), C, B * T, C, bias.data(), bias.data(), 1e-5f);
+    k::adaln(z.data(), C, z.data(), C, B * T, C, T, ss.data(), 2 * C, 1e-6f, true);
+    k::groupnorm(z.data(), C, y.data(), C, B * T, C, 8, bias.data(), bias.data(), 1e-5f);
+    k::mul_act(y.data(), C, z.data(), C, y.data(), C, B * T, C, Act::gelu);
+    k::axpby(0.5f, y.data(), C, 0.5f, z.data(), C, z.data(), C, B * T, C);
+    k::add_row(z.data(), C, bias.data(), z.data(), C, B * T, C);
+    k::softmax_rows(z.data(), C, B * T, C);
+    k::activation(z.data(), C, B * T, C, Act::silu);
+  };
+  round();
+  AllocCounter c;
+  for (int i = 0; i < 5; ++i) round();
+  EXPECT_EQ(c.count(), 0);
+}
