@@ -1,11 +1,7 @@
 // SIMD activations on xsimd batches, the same formulas as act_scalar (act.h).
 #pragma once
-// GCC 12 flags the deliberately undefined registers inside its AVX-512 intrinsic headers
-// (_mm512_undefined_ps) as maybe-uninitialized when xsimd inlines them: a false positive.
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
 #include <type_traits>
-#include <xsimd/xsimd.hpp>
+#include "kernels/simd.h"
 
 #include "kernels/act.h"
 

@@ -14,7 +14,7 @@
 #include <cmath>
 #include <omp.h>
 #include <vector>
-#include <xsimd/xsimd.hpp>
+#include "kernels/simd.h"
 
 #include "kernels/gemm_impl.h"
 

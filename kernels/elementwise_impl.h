@@ -1,6 +1,6 @@
 // Element-wise row kernels templated on the xsimd architecture (vector body + scalar tail).
 #pragma once
-#include <xsimd/xsimd.hpp>
+#include "kernels/simd.h"
 
 #include "kernels/act_simd.h"
 

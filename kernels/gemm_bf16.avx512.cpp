@@ -2,8 +2,6 @@
 // Wp[p][k/2][64][2] (the two k of a pair adjacent, as vdpbf16ps reads them); X is bf16
 // (M, Kp) with Kp = K rounded up to even (pad column zero).
 //   acc[r][c] += X[r][2i] W[c][2i] + X[r][2i+1] W[c][2i+1]   (products exact, f32 sums)
-#include <immintrin.h>
-
 #include "kernels/gemm_impl.h"
 
 namespace tmo::k::detail {

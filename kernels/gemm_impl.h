@@ -5,7 +5,7 @@
 // Used by the matrix product (b = one packed 64-column weight panel) and by attention
 // (b = K^T or V in the thread's scratch).
 #pragma once
-#include <xsimd/xsimd.hpp>
+#include "kernels/simd.h"
 
 #include "kernels/act_simd.h"
 #include "kernels/dense_isa.h"

@@ -1,7 +1,7 @@
 // Normalisations templated on the xsimd architecture: rows [r0, r1) of the matrix.
 #pragma once
 #include <cmath>
-#include <xsimd/xsimd.hpp>
+#include "kernels/simd.h"
 
 #include "kernels/act_simd.h"
 
