@@ -104,7 +104,7 @@ struct Attn {
           std::fill(si, si + kc, 0.f);
           continue;
         }
-        const float alpha = std::exp(m[i] - mnew);
+        const float alpha = mnew == m[i] ? 1.f : std::exp(m[i] - mnew);
         const B bm(mnew);
         B sum(0.f);
         for (int64_t j = 0; j < kc; j += W) {

@@ -36,9 +36,13 @@ float f16_to_f32(uint16_t x);
 
 // ---------------------------------------------------------------- matrix product
 // Y[m, n] = epi( sum_k X[m, k] * W[n, k] + bias[n] ) (+ R[m, n])
-// W is (N, K) row-major, as PyTorch's nn.Linear stores it. epi in {none, gelu(erf), silu,
-// quick_gelu, relu}. Created once for a shape (weights packed into oneDNN's preferred
-// layout, bf16 if requested); run() many times. M may be smaller than max_M at run time.
+// W is (N, K) row-major, as PyTorch's nn.Linear stores it. epi: any Act (gelu = erf form).
+// Created once for a shape (weights packed into 64-column panels, bf16 if requested);
+// run() many times. M may be smaller than max_M at run time. run() never allocates; it is
+// not re-entrant for one object (the bf16 path converts X into a buffer the object owns).
+// bf16: W and X rounded to bf16 (nearest even), products summed in float32 (AVX512-BF16
+// dot products; on CPUs without them, the same rounding with float32 arithmetic).
+// (Not oneDNN's matmul primitive: its execute() allocates on every call.)
 enum class Act { none, gelu, silu, quick_gelu, relu, relu_sq, sigmoid };
 enum class WType { f32, bf16 };
 struct MatmulDesc {
@@ -62,8 +66,8 @@ class Matmul {
   // M <= max_M rows. R is read only when desc.residual.
   void run(const float* X, float* Y, int64_t M, const float* R = nullptr) const;
   const MatmulDesc& desc() const;
-  const char* impl_name() const;  // oneDNN's implementation string
-  size_t scratch_bytes() const;   // for the planner's report
+  const char* impl_name() const;  // the kernel in use, e.g. "tmo:avx512_bf16 6x64"
+  size_t scratch_bytes() const;   // the object's activation buffer (bf16), for the planner
 
  private:
   struct Impl;
