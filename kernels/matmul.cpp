@@ -8,7 +8,7 @@
 // Packed layout: panel p holds columns n = 64p .. 64p+63 (zero beyond N):
 //   f32:  Wp[p][k][c]        = W[64p + c][k]
 //   bf16: Wp[p][k/2][c][k%2] = bf16(W[64p + c][k])   (K padded to even with zeros)
-// Work split: tasks of (48 rows) x (2 panels), static over the OpenMP threads.
+// Work split: tasks of (48 rows) x (2 panels), handed out dynamically to the OpenMP threads.
 #include <algorithm>
 #include <omp.h>
 #include <string>
@@ -147,7 +147,7 @@ void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
       for (int64_t r = 0; r < M; ++r)
         for (int64_t k = 0; k < d.K; ++k) I.Xr[r * d.K + k] = bf16_round(X[r * d.ldx + k]);
     }
-#pragma omp for schedule(static)
+#pragma omp for schedule(dynamic, 1)  // a descheduled thread's share is taken over
     for (int64_t t = 0; t < tasks; ++t) {
       const int64_t m0 = (t / tp) * kTaskRows, p0 = (t % tp) * kTaskPanels;
       gemm(g, m0, std::min(M, m0 + kTaskRows), p0, std::min(I.P, p0 + kTaskPanels));
