@@ -24,8 +24,11 @@ struct ModelConfig {
   int64_t max_len = 5000;                         // pe rows
   // CLIP text tower
   int64_t clip_layers = 12, clip_width = 768, clip_heads = 12, clip_ctx = 77;
-  int64_t clip_vocab = 49408;
+  int64_t clip_vocab = 49408;  // 512 byte symbols + merges + SOT + EOT
+  int64_t clip_ff = 3072;      // CLIP MLP width
   int64_t text_enc_layers = 2, text_enc_heads = 8, text_enc_ff = 2048;
+  int64_t rwkv_mix_lora = 32,
+          rwkv_decay_lora = 64;  // time_maa_w1 is (D, 5*mix), decay_w1 (D, decay)
   // diffusion
   int train_steps = 1000;
   std::string schedule = "cosine";
@@ -34,6 +37,19 @@ struct ModelConfig {
   int default_frames = 210;
   bool synthetic = false;  // random weights (make-model): say so wherever it is used
   std::string source;      // what it was made from (checkpoint name or preset)
+
+  int64_t width() const { return arch == "intergen" ? latent_dim : 2 * latent_dim; }  // D
+  int64_t d_inner() const { return 2 * width(); }                                     // mamba
+  int64_t dt_rank_or_default() const { return dt_rank > 0 ? dt_rank : (width() + 15) / 16; }
 };
+
+// The config as one JSON object (every field above, by its name).
+std::string config_to_json(const ModelConfig& c);
+// Parses and validates: every field present, of its type, and sane (sizes positive, heads
+// dividing widths, known arch/mixer/direction, ...). Throws tmo::Error "<name>: config field
+// 'F' ..." naming the first bad field.
+ModelConfig config_from_json(const std::string& text, const std::string& name);
+// Throws like config_from_json if `c` is not sane.
+void validate_config(const ModelConfig& c, const std::string& name);
 
 }  // namespace tmo

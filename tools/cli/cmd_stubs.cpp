@@ -3,12 +3,6 @@
 
 namespace tmo::cli {
 
-void add_inspect(CLI::App& app) {
-  add_not_built(app, "inspect", "show a model file's architecture and sizes", "issue 3");
-}
-void add_make_model(CLI::App& app) {
-  add_not_built(app, "make-model", "write a synthetic model with random weights", "issue 3");
-}
 void add_tokenize(CLI::App& app) {
   add_not_built(app, "tokenize", "print CLIP token ids of a text", "issue 6");
 }

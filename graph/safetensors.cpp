@@ -1,0 +1,269 @@
+#include "graph/safetensors.h"
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstring>
+#include <limits>
+#include <set>
+
+#include <nlohmann/json.hpp>
+
+namespace tmo::st {
+
+using json = nlohmann::json;
+
+namespace {
+
+constexpr uint64_t kMaxHeader = 100u << 20;  // like the reference implementation: 100 MB
+constexpr int kMaxDepth = 8;                 // deepest valid header: {"t": {"shape": [..]}} = 3
+constexpr uint64_t kMaxDim = uint64_t(1) << 53;
+
+struct Spec {
+  const char* name;
+  size_t size;
+};
+constexpr Spec kSpecs[] = {{"F32", 4}, {"BF16", 2}, {"F16", 2}, {"U8", 1}, {"I32", 4}, {"I64", 8}};
+
+// Nesting depth of brackets outside strings; > kMaxDepth is rejected before nlohmann sees it.
+int json_depth(const char* s, size_t n) {
+  int depth = 0, worst = 0;
+  bool in_str = false;
+  for (size_t i = 0; i < n; ++i) {
+    char c = s[i];
+    if (in_str) {
+      if (c == '\\')
+        ++i;
+      else if (c == '"')
+        in_str = false;
+    } else if (c == '"') {
+      in_str = true;
+    } else if (c == '{' || c == '[') {
+      worst = std::max(worst, ++depth);
+      if (worst > kMaxDepth) return worst;
+    } else if (c == '}' || c == ']') {
+      --depth;
+    }
+  }
+  return worst;
+}
+
+std::string range_str(uint64_t a, uint64_t b) {
+  return "[" + std::to_string(a) + ", " + std::to_string(b) + "]";
+}
+
+TensorInfo parse_entry(const std::string& file, const std::string& key, const json& v) {
+  const std::string where = file + ": tensor '" + key + "'";
+  if (key.empty()) throw Error(file + ": a tensor has an empty name");
+  if (!v.is_object()) throw Error(where + ": entry is not an object");
+  for (auto it = v.begin(); it != v.end(); ++it)
+    if (it.key() != "dtype" && it.key() != "shape" && it.key() != "data_offsets")
+      throw Error(where + ": unknown field '" + it.key() + "'");
+  TensorInfo t;
+  t.name = key;
+  auto d = v.find("dtype");
+  if (d == v.end() || !d->is_string()) throw Error(where + ": 'dtype' missing or not a string");
+  if (!dtype_from_name(d->get<std::string>(), &t.dtype))
+    throw Error(where + ": unknown dtype '" + d->get<std::string>() +
+                "' (known: F32, BF16, F16, U8, I32, I64)");
+  auto s = v.find("shape");
+  if (s == v.end() || !s->is_array()) throw Error(where + ": 'shape' missing or not an array");
+  // numel = prod(shape); bytes = numel * dtype size, both checked against 2^64.
+  uint64_t numel = 1;
+  for (const json& e : *s) {
+    if (!e.is_number_unsigned() || e.get<uint64_t>() > kMaxDim)
+      throw Error(where + ": shape " + s->dump() +
+                  " has a dimension that is not an integer in 0.." + std::to_string(kMaxDim));
+    uint64_t dim = e.get<uint64_t>();
+    if (dim != 0 && numel > std::numeric_limits<uint64_t>::max() / dim)
+      throw Error(where + ": shape " + s->dump() + " has more elements than 2^64");
+    numel *= dim;
+    t.shape.push_back(static_cast<int64_t>(dim));
+  }
+  size_t es = dtype_size(t.dtype);
+  if (numel > std::numeric_limits<uint64_t>::max() / es)
+    throw Error(where + ": shape " + s->dump() + " is larger than 2^64 bytes");
+  auto o = v.find("data_offsets");
+  if (o == v.end() || !o->is_array() || o->size() != 2 || !(*o)[0].is_number_unsigned() ||
+      !(*o)[1].is_number_unsigned())
+    throw Error(where + ": 'data_offsets' must be two non-negative integers [begin, end]");
+  t.begin = (*o)[0].get<uint64_t>();
+  t.end = (*o)[1].get<uint64_t>();
+  if (t.end < t.begin)
+    throw Error(where + ": data_offsets " + range_str(t.begin, t.end) + " end before they begin");
+  if (t.end - t.begin != numel * es)
+    throw Error(where + ": data_offsets " + range_str(t.begin, t.end) + " hold " +
+                std::to_string(t.end - t.begin) + " bytes but shape " + s->dump() + " of " +
+                dtype_name(t.dtype) + " needs " + std::to_string(numel * es));
+  return t;
+}
+
+}  // namespace
+
+size_t dtype_size(DType d) { return kSpecs[static_cast<int>(d)].size; }
+const char* dtype_name(DType d) { return kSpecs[static_cast<int>(d)].name; }
+bool dtype_from_name(const std::string& s, DType* out) {
+  for (int i = 0; i < 6; ++i)
+    if (s == kSpecs[i].name) {
+      *out = static_cast<DType>(i);
+      return true;
+    }
+  return false;
+}
+
+uint64_t TensorInfo::numel() const {
+  uint64_t n = 1;
+  for (int64_t d : shape) n *= static_cast<uint64_t>(d);
+  return n;
+}
+
+const TensorInfo* Header::find(const std::string& name) const {
+  auto it = std::lower_bound(tensors.begin(), tensors.end(), name,
+                             [](const TensorInfo& t, const std::string& n) { return t.name < n; });
+  return it != tensors.end() && it->name == name ? &*it : nullptr;
+}
+
+Header parse(const uint8_t* data, size_t size, const std::string& name) {
+  if (size < 8)
+    throw Error(name + ": not a safetensors file (" + std::to_string(size) +
+                " bytes, shorter than the 8-byte header length)");
+  uint64_t n = 0;
+  for (int i = 7; i >= 0; --i) n = (n << 8) | data[i];
+  if (n > size - 8)
+    throw Error(name + ": header length " + std::to_string(n) + " is past the end of the file (" +
+                std::to_string(size) + " bytes)");
+  if (n > kMaxHeader)
+    throw Error(name + ": header length " + std::to_string(n) + " exceeds the 100 MB limit");
+  const char* text = reinterpret_cast<const char*>(data + 8);
+  if (json_depth(text, n) > kMaxDepth)
+    throw Error(name + ": header JSON is nested deeper than " + std::to_string(kMaxDepth));
+  // Top-level keys seen twice would silently shadow each other: reject them.
+  std::set<std::string> seen;
+  std::string dup;
+  json::parser_callback_t cb = [&](int depth, json::parse_event_t ev, json& v) {
+    if (depth == 1 && ev == json::parse_event_t::key && v.is_string() && dup.empty() &&
+        !seen.insert(v.get<std::string>()).second)
+      dup = v.get<std::string>();
+    return true;
+  };
+  json j;
+  try {
+    j = json::parse(text, text + n, cb, /*allow_exceptions=*/false);
+  } catch (const std::exception&) {
+    throw Error(name + ": header is not valid JSON");
+  }
+  if (j.is_discarded()) throw Error(name + ": header is not valid JSON");
+  if (!j.is_object()) throw Error(name + ": header JSON is not an object");
+  if (!dup.empty()) throw Error(name + ": tensor '" + dup + "' appears twice in the header");
+
+  Header h;
+  h.data_offset = 8 + n;
+  h.data_size = size - h.data_offset;
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    if (it.key() == "__metadata__") {
+      if (!it->is_object()) throw Error(name + ": '__metadata__' is not an object");
+      for (auto m = it->begin(); m != it->end(); ++m) {
+        if (!m->is_string()) throw Error(name + ": __metadata__ '" + m.key() + "' is not a string");
+        h.metadata[m.key()] = m->get<std::string>();
+      }
+      continue;
+    }
+    TensorInfo t = parse_entry(name, it.key(), *it);
+    if (t.end > h.data_size)
+      throw Error(name + ": tensor '" + t.name + "': data_offsets " + range_str(t.begin, t.end) +
+                  " past the end of the data section (" + std::to_string(h.data_size) + " bytes)");
+    h.tensors.push_back(std::move(t));
+  }
+  // nlohmann's objects iterate in key order: h.tensors is sorted by name.
+  std::vector<const TensorInfo*> by_begin;
+  for (const auto& t : h.tensors)
+    if (t.end > t.begin) by_begin.push_back(&t);
+  std::sort(by_begin.begin(), by_begin.end(),
+            [](const TensorInfo* a, const TensorInfo* b) { return a->begin < b->begin; });
+  for (size_t i = 1; i < by_begin.size(); ++i)
+    if (by_begin[i]->begin < by_begin[i - 1]->end)
+      throw Error(name + ": tensor '" + by_begin[i]->name + "': data_offsets " +
+                  range_str(by_begin[i]->begin, by_begin[i]->end) + " overlap tensor '" +
+                  by_begin[i - 1]->name + "' " +
+                  range_str(by_begin[i - 1]->begin, by_begin[i - 1]->end));
+  return h;
+}
+
+std::unique_ptr<File> File::open(const std::string& path) {
+  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw Error(path + ": cannot open for reading (" + std::strerror(errno) + ")");
+  struct stat sb;
+  if (fstat(fd, &sb) != 0 || !S_ISREG(sb.st_mode)) {
+    ::close(fd);
+    throw Error(path + ": not a regular file");
+  }
+  std::unique_ptr<File> f(new File());
+  f->name_ = path;
+  f->size_ = static_cast<size_t>(sb.st_size);
+  if (f->size_ > 0) {
+    void* m = mmap(nullptr, f->size_, PROT_READ, MAP_PRIVATE, fd, 0);
+    if (m == MAP_FAILED) {
+      ::close(fd);
+      throw Error(path + ": cannot map the file (" + std::strerror(errno) + ")");
+    }
+    f->map_ = m;
+    f->base_ = static_cast<const uint8_t*>(m);
+  }
+  ::close(fd);
+  f->header_ = parse(f->base_, f->size_, path);
+  return f;
+}
+
+std::unique_ptr<File> File::from_memory(std::vector<uint8_t> bytes, const std::string& name) {
+  std::unique_ptr<File> f(new File());
+  f->name_ = name;
+  f->owned_ = std::move(bytes);
+  f->base_ = f->owned_.data();
+  f->size_ = f->owned_.size();
+  f->header_ = parse(f->base_, f->size_, name);
+  return f;
+}
+
+File::~File() {
+  if (map_) munmap(map_, size_);
+}
+
+Image layout(const std::vector<TensorDecl>& tensors,
+             const std::map<std::string, std::string>& metadata) {
+  // begin_i = round_up(end_{i-1}, 8); end_i = begin_i + numel_i * dtype size.
+  json h = json::object();
+  std::vector<uint64_t> begins;
+  uint64_t pos = 0;
+  for (const auto& t : tensors) {
+    if (t.name.empty() || t.name == "__metadata__" || h.contains(t.name))
+      throw Error("safetensors writer: bad or duplicate tensor name '" + t.name + "'");
+    uint64_t numel = 1;
+    for (int64_t d : t.shape) {
+      if (d < 0)
+        throw Error("safetensors writer: tensor '" + t.name + "' has a negative dimension");
+      numel *= static_cast<uint64_t>(d);
+    }
+    pos = (pos + 7) / 8 * 8;
+    uint64_t end = pos + numel * dtype_size(t.dtype);
+    h[t.name] = {{"dtype", dtype_name(t.dtype)}, {"shape", t.shape}, {"data_offsets", {pos, end}}};
+    begins.push_back(pos);
+    pos = end;
+  }
+  if (!metadata.empty()) h["__metadata__"] = metadata;
+  std::string text = h.dump();
+  // Pad with spaces so that 8 + N is a multiple of 8: the data section starts aligned.
+  while ((8 + text.size()) % 8) text += ' ';
+  Image img;
+  uint64_t data_off = 8 + text.size();
+  img.bytes.assign(data_off + pos, 0);
+  uint64_t n = text.size();
+  for (int i = 0; i < 8; ++i) img.bytes[i] = static_cast<uint8_t>(n >> (8 * i));
+  std::memcpy(img.bytes.data() + 8, text.data(), text.size());
+  for (uint64_t b : begins) img.offsets.push_back(data_off + b);
+  return img;
+}
+
+}  // namespace tmo::st

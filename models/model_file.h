@@ -1,0 +1,99 @@
+// The engine's model file (docs/model-format.md): a safetensors file holding every weight of
+// one model under its official state-dict name without the "model." prefix, plus
+//   tokenizer.merges   U8 [n]   the BPE merges, "a b" per line, '\n'-joined, rank order
+//                               (shape [0]: a byte-level vocabulary without merges)
+//   normalizer.mean    F32 [262]
+//   normalizer.std     F32 [262]
+// and __metadata__ {"format": "timotion", "format_version": "1", "config": <ModelConfig JSON>}.
+// Weights may be stored as F32, BF16 or F16; the engine reads float32 only.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "graph/safetensors.h"
+#include "models/config.h"
+
+namespace tmo {
+
+struct TensorSpec {
+  std::string name;
+  std::vector<int64_t> shape;
+};
+
+// THE list of weight tensors an architecture needs (the extras above not included), in the
+// order the official state dict has them.
+std::vector<TensorSpec> expected_tensors(const ModelConfig& c);
+
+// Names of the extra (non-weight) tensors.
+inline constexpr const char* kMergesName = "tokenizer.merges";
+inline constexpr const char* kMeanName = "normalizer.mean";
+inline constexpr const char* kStdName = "normalizer.std";
+// Token rows of a vocabulary with `merges` merges: 256 bytes, 256 bytes + </w>, the merges,
+// <|startoftext|>, <|endoftext|>.
+inline int64_t vocab_rows(int64_t merges) { return 512 + merges + 2; }
+
+// "a b\nc d..." -> the number of merge lines (0 for "").
+int64_t count_merges(const std::string& merges);
+
+// The __metadata__ of a model file with this config.
+std::map<std::string, std::string> model_metadata(const ModelConfig& c);
+
+class ModelFile {
+ public:
+  // Opens (mmap, read-only) and validates a model file; throws tmo::Error naming the file and
+  // the tensor or config field at fault.
+  static std::shared_ptr<const ModelFile> open(const std::string& path);
+  static std::shared_ptr<const ModelFile> from_memory(std::vector<uint8_t> bytes,
+                                                      const std::string& name);
+
+  const ModelConfig& config() const { return config_; }
+  const std::string& path() const { return path_; }
+  uint64_t file_size() const { return file_->size(); }
+
+  bool has(const std::string& name) const { return tensors_.count(name) > 0; }
+  // float32 data of a weight (zero-copy into the map for aligned F32; BF16/F16 converted once at
+  // load). Throws if the model has no such weight.
+  const float* f32(const std::string& name) const;
+  const std::vector<int64_t>& shape(const std::string& name) const;
+  int64_t numel(const std::string& name) const;
+  std::vector<std::string> names() const;  // weights only, sorted
+
+  const std::string& merges() const { return merges_; }
+  int64_t vocab_size() const { return config_.clip_vocab; }
+  const std::vector<float>& mean() const { return mean_; }      // 262
+  const std::vector<float>& std() const { return std_; }        // 262
+  std::string storage_dtype() const { return storage_dtype_; }  // "f32" | "bf16" | "f16" | "mixed"
+  // Every decoder.net. tensor but the pe buffers.
+  int64_t denoiser_parameters() const;
+
+ private:
+  struct Entry {
+    std::vector<int64_t> shape;
+    const float* data = nullptr;
+    int64_t numel = 0;
+  };
+  static std::shared_ptr<const ModelFile> load(std::unique_ptr<st::File> f);
+  ModelFile() = default;
+  std::unique_ptr<st::File> file_;
+  std::string path_;
+  ModelConfig config_;
+  std::map<std::string, Entry> tensors_;
+  std::vector<std::vector<float>> owned_;  // converted BF16/F16 (and unaligned F32) tensors
+  std::string merges_;
+  std::vector<float> mean_, std_;
+  std::string storage_dtype_;
+};
+
+// The line commands print to stderr when they load a synthetic model ("" when not synthetic):
+// "note: M has random weights (synthetic preset X): its motion is noise; ..."
+std::string synthetic_notice(const ModelFile& m);
+
+// Float conversions used by the loader (exact; round-to-nearest-even for float -> bf16).
+float bf16_to_f32(uint16_t h);
+float f16_to_f32(uint16_t h);
+uint16_t f32_to_bf16(float f);
+
+}  // namespace tmo

@@ -1,0 +1,56 @@
+// timotion inspect M [--json]: what a model file holds.
+#include <cstdio>
+
+#include <nlohmann/json.hpp>
+
+#include "models/model_file.h"
+#include "tools/cli/commands.h"
+
+namespace tmo::cli {
+
+void add_inspect(CLI::App& app) {
+  auto* sub = app.add_subcommand("inspect", "show a model file's architecture and sizes");
+  struct Opts {
+    std::string model;
+    bool json = false;
+  };
+  auto o = std::make_shared<Opts>();
+  sub->add_option("model", o->model, "model file (.safetensors)")->required();
+  sub->add_flag("--json", o->json, "one JSON object");
+  sub->callback([o] {
+    auto m = ModelFile::open(o->model);
+    std::string note = synthetic_notice(*m);
+    if (!note.empty()) std::fprintf(stderr, "%s\n", note.c_str());
+    const ModelConfig& c = m->config();
+    nlohmann::json j = {{"arch", c.arch},
+                        {"mixer", c.mixer},
+                        {"direction", c.direction},
+                        {"shift", c.shift},
+                        {"latent_dim", c.latent_dim},
+                        {"num_layers", c.num_layers},
+                        {"num_heads", c.num_heads},
+                        {"ff_size", c.ff_size},
+                        {"lpa", c.lpa},
+                        {"clip_layers", c.clip_layers},
+                        {"parameters", m->denoiser_parameters()},
+                        {"vocab_size", m->vocab_size()},
+                        {"dtype", m->storage_dtype()},
+                        {"synthetic", c.synthetic},
+                        {"source", c.source},
+                        {"file_size", m->file_size()}};
+    if (o->json) {
+      std::printf("%s\n", j.dump().c_str());
+      return;
+    }
+    std::printf("%s\n", o->model.c_str());
+    for (const char* k : {"arch", "mixer", "direction", "shift", "latent_dim", "num_layers",
+                          "num_heads", "ff_size", "lpa", "clip_layers", "parameters", "vocab_size",
+                          "dtype", "synthetic", "source", "file_size"}) {
+      const auto& v = j[k];
+      std::printf("  %-12s %s\n", k,
+                  v.is_string() ? v.get<std::string>().c_str() : v.dump().c_str());
+    }
+  });
+}
+
+}  // namespace tmo::cli
