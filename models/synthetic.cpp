@@ -239,9 +239,14 @@ std::string read_clip_merges(const std::string& vocab_gz) {
 
 std::vector<uint8_t> make_synthetic(const std::string& preset, uint64_t seed,
                                     const SyntheticOptions& opt) {
-  ModelConfig c = preset_config(preset);
+  return make_synthetic(preset_config(preset), seed, opt);
+}
+
+std::vector<uint8_t> make_synthetic(ModelConfig c, uint64_t seed, const SyntheticOptions& opt) {
+  c.synthetic = true;
   std::string merges = opt.vocab_gz.empty() ? "" : read_clip_merges(opt.vocab_gz);
   c.clip_vocab = vocab_rows(count_merges(merges));
+  validate_config(c, "synthetic " + c.source);
   std::vector<float> mean = read_stats(opt.mean_npy, 0.f), sd = read_stats(opt.std_npy, 1.f);
 
   std::vector<TensorSpec> specs = expected_tensors(c);

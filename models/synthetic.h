@@ -36,6 +36,9 @@ std::vector<uint8_t> make_synthetic(const std::string& preset, uint64_t seed,
                                     const SyntheticOptions& opt = {});
 std::vector<uint8_t> make_synthetic(const std::string& preset, uint64_t seed,
                                     const std::string& vocab_gz_or_empty);
+// The same for any valid configuration (tests use small CLIP widths to get small files);
+// c.synthetic is set, c.clip_vocab follows the vocabulary.
+std::vector<uint8_t> make_synthetic(ModelConfig c, uint64_t seed, const SyntheticOptions& opt);
 // Writes it atomically.
 void write_synthetic(const std::string& path, const std::string& preset, uint64_t seed,
                      const SyntheticOptions& opt = {});

@@ -12,6 +12,8 @@
 #include <filesystem>
 #include <mutex>
 
+#include <nlohmann/json.hpp>
+
 namespace fs = std::filesystem;
 
 namespace tmo::test {
@@ -85,6 +87,9 @@ std::string temp_dir() {
   std::lock_guard<std::mutex> lock(mu);
   static bool registered = false;
   if (!registered) {
+    // Construct the list before registering: statics are destroyed in reverse order of
+    // construction/registration, so the list must outlive cleanup_temps.
+    temp_dirs();
     std::atexit(cleanup_temps);
     registered = true;
   }
@@ -118,9 +123,23 @@ std::string converted_golden(const std::string& name, const std::string& dtype) 
   std::string tmp = temp_dir();
   std::string plain = tmp + "/model.ckpt";
   std::string s = shared_dir();
+  // What the weights do not show comes from meta.json: the attention heads (transformer,
+  // InterGen) and the RWKV mixer's direction and shift.
   std::string extra;
-  // RWKV/Mamba goldens state their direction and shift in meta.json; the converter's
-  // defaults (bi, 1) are what they use.
+  {
+    std::vector<uint8_t> raw = read_file(g + "/meta.json");
+    nlohmann::json meta = nlohmann::json::parse(raw.begin(), raw.end(), nullptr, false);
+    if (meta.is_object()) {
+      std::string mixer = meta.value("mixer", std::string("transformer"));
+      if (mixer == "transformer" && meta.contains("heads"))
+        extra += " --heads " + std::to_string(meta["heads"].get<int>());
+      if (mixer == "rwkv") {
+        if (meta.contains("direction"))
+          extra += " --direction " + shell_quote(meta["direction"].get<std::string>());
+        if (meta.contains("shift")) extra += " --shift " + std::to_string(meta["shift"].get<int>());
+      }
+    }
+  }
   std::string part = out + ".part." + std::to_string(::getpid());
   std::string cmd =
       "gzip -dc " + shell_quote(ckpt) + " > " + shell_quote(plain) + " && /usr/bin/python3 " +
@@ -135,6 +154,11 @@ std::string converted_golden(const std::string& name, const std::string& dtype) 
     return "";
   }
   return out;
+}
+
+bool python_torch_available() {
+  static const bool ok = run("/usr/bin/python3 -c 'import torch'").code == 0;
+  return ok;
 }
 
 double rel_err(const float* a, const float* b, size_t n) {

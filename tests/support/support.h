@@ -24,6 +24,12 @@ std::string golden_dir(const std::string& name);
 // dtype says otherwise), cached under the build tree. Fails the test if conversion fails.
 std::string converted_golden(const std::string& name, const std::string& dtype = "f32");
 
+// True when /usr/bin/python3 can import torch (the converter needs it); cached.
+bool python_torch_available();
+#define TMO_REQUIRE_TORCH()                   \
+  if (!::tmo::test::python_torch_available()) \
+    GTEST_SKIP() << "/usr/bin/python3 with torch is absent: cannot convert checkpoints; skipping";
+
 std::string source_dir();  // the repo
 std::string bin_dir();     // build/bin
 std::string timotion_exe();
