@@ -8,8 +8,8 @@
 
 namespace tmo::diff {
 
-Sampler::Sampler(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T, int steps,
-                 bool cfg, const g::CompileOptions& opt)
+Sampler::Sampler(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T, int steps, bool cfg,
+                 const g::CompileOptions& opt)
     : sched_(make_ddim_schedule(steps)), B_(B), T_(T), cfg_(cfg) {
   net_ = std::make_unique<Denoiser>(std::move(model), cfg ? 2 * B : B, T, opt);
   F_ = net_->motion_dim();
@@ -78,7 +78,8 @@ bool Sampler::sample(const float* cond, const float* x_T, float* out, const Samp
       }
     } else if (k > 0) {
       // eps = (x / sqrt(ᾱ) - x0) / sqrt(1/ᾱ - 1)
-      // σ = η sqrt((1 - ᾱ') / (1 - ᾱ)) sqrt(1 - ᾱ/ᾱ');  x = x0 sqrt(ᾱ') + sqrt(1 - ᾱ' - σ²) eps + σ z
+      // σ = η sqrt((1 - ᾱ') / (1 - ᾱ)) sqrt(1 - ᾱ/ᾱ');  x = x0 sqrt(ᾱ') + sqrt(1 - ᾱ' - σ²) eps + σ
+      // z
       const double sigma = o.eta * std::sqrt((1 - abp) / (1 - ab)) * std::sqrt(1 - ab / abp);
       const float c1 = float(std::sqrt(1.0 / ab)), c2 = float(std::sqrt(1.0 / ab - 1.0));
       const float ca = float(std::sqrt(abp)), ce = float(std::sqrt(1 - abp - sigma * sigma));

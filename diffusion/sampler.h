@@ -13,9 +13,9 @@
 namespace tmo::diff {
 
 struct SampleOptions {
-  double cfg = 3.5;    // s: x0 = s * net(x, t, cond) + (1 - s) * net(x, t, 0)
-  double eta = 0.0;    // DDIM η (0: deterministic)
-  uint64_t seed = 0;   // noise for η > 0 and in-betweening
+  double cfg = 3.5;   // s: x0 = s * net(x, t, cond) + (1 - s) * net(x, t, 0)
+  double eta = 0.0;   // DDIM η (0: deterministic)
+  uint64_t seed = 0;  // noise for η > 0 and in-betweening
   // Called after every step with (steps done, total); return false to cancel.
   std::function<bool(int, int)> progress;
   // In-betweening: normalized ground truth (B, T, 524) and the fraction α of frames fixed at

@@ -7,28 +7,50 @@ namespace tmo::g {
 
 const char* op_name(Op op) {
   switch (op) {
-    case Op::matmul: return "matmul";
-    case Op::add_row: return "add_row";
-    case Op::act: return "act";
-    case Op::add: return "add";
-    case Op::layernorm: return "layernorm";
-    case Op::modulate: return "modulate";
-    case Op::adaln: return "adaln";
-    case Op::groupnorm: return "groupnorm";
-    case Op::mul_act: return "mul_act";
-    case Op::mul_col: return "mul_col";
-    case Op::attention: return "attention";
-    case Op::interleave: return "interleave";
-    case Op::split_sum: return "split_sum";
-    case Op::zero_padded: return "zero_padded";
-    case Op::conv1d: return "conv1d";
-    case Op::dwconv: return "dwconv";
-    case Op::token_shift: return "token_shift";
-    case Op::wkv6: return "wkv6";
-    case Op::scan: return "scan";
-    case Op::gather: return "gather";
-    case Op::pick_rows: return "pick_rows";
-    case Op::copy: return "copy";
+    case Op::matmul:
+      return "matmul";
+    case Op::add_row:
+      return "add_row";
+    case Op::act:
+      return "act";
+    case Op::add:
+      return "add";
+    case Op::layernorm:
+      return "layernorm";
+    case Op::modulate:
+      return "modulate";
+    case Op::adaln:
+      return "adaln";
+    case Op::groupnorm:
+      return "groupnorm";
+    case Op::mul_act:
+      return "mul_act";
+    case Op::mul_col:
+      return "mul_col";
+    case Op::attention:
+      return "attention";
+    case Op::interleave:
+      return "interleave";
+    case Op::split_sum:
+      return "split_sum";
+    case Op::zero_padded:
+      return "zero_padded";
+    case Op::conv1d:
+      return "conv1d";
+    case Op::dwconv:
+      return "dwconv";
+    case Op::token_shift:
+      return "token_shift";
+    case Op::wkv6:
+      return "wkv6";
+    case Op::scan:
+      return "scan";
+    case Op::gather:
+      return "gather";
+    case Op::pick_rows:
+      return "pick_rows";
+    case Op::copy:
+      return "copy";
   }
   return "?";
 }
@@ -76,8 +98,7 @@ const float* Graph::own(std::vector<float> data) {
   return consts_.back()->data();
 }
 
-TId Graph::constant(const std::string& name, std::vector<float> data, int64_t rows,
-                    int64_t cols) {
+TId Graph::constant(const std::string& name, std::vector<float> data, int64_t rows, int64_t cols) {
   require(int64_t(data.size()) == rows * cols, "constant '" + name + "' size mismatch");
   const float* p = own(std::move(data));
   TId t = weight(name, p, rows, cols);
@@ -260,13 +281,12 @@ TId Graph::zero_padded(TId x, int64_t items, int64_t T, IntSlot valid, const std
 }
 
 TId Graph::conv1d(TId x, int64_t items, int64_t T, const float* W, int64_t Cout, int64_t Kw,
-                  int64_t dil, const float* bias, k::Act a, TId residual,
-                  const std::string& name) {
+                  int64_t dil, const float* bias, k::Act a, TId residual, const std::string& name) {
   require(tensors_[x].rows == items * T, "conv1d: rows must be items x T");
   std::string nm = name.empty() ? "conv1d" : name;
   TId y = new_tensor(nm, items * T, Cout);
-  Node& n = add_node(Op::conv1d, residual >= 0 ? std::vector<TId>{x, residual} : std::vector<TId>{x},
-                     y, nm);
+  Node& n = add_node(Op::conv1d,
+                     residual >= 0 ? std::vector<TId>{x, residual} : std::vector<TId>{x}, y, nm);
   n.items = items;
   n.n = T;
   n.w = W;

@@ -83,13 +83,13 @@ struct Node {
   const float* w2 = nullptr;  // second weight vector (bias, beta, ...)
   const float* w3 = nullptr;
   const float* w4 = nullptr;
-  int64_t wN = 0, wK = 0;     // matmul / conv weight sizes
+  int64_t wN = 0, wK = 0;  // matmul / conv weight sizes
   IntSlot slot = IntSlot::none;
-  TId residual = -1;          // fused residual (matmul/conv)
-  TId scratch = -1;           // planned scratch (conv im2col)
+  TId residual = -1;  // fused residual (matmul/conv)
+  TId scratch = -1;   // planned scratch (conv im2col)
   k::AttnDesc attn;
   k::ScanDesc scan;
-  bool dead = false;          // removed by a fusion pass
+  bool dead = false;  // removed by a fusion pass
 };
 
 class Graph {
@@ -131,9 +131,8 @@ class Graph {
   TId split_sum(TId X, int64_t B, int64_t T, const std::string& name = "");
   TId zero_padded(TId x, int64_t items, int64_t T, IntSlot valid, const std::string& name = "");
   // x (items*T, Cin) -> (items*T, Cout); W (Cout, Cin, Kw)
-  TId conv1d(TId x, int64_t items, int64_t T, const float* W, int64_t Cout, int64_t Kw,
-             int64_t dil, const float* bias, k::Act act, TId residual = -1,
-             const std::string& name = "");
+  TId conv1d(TId x, int64_t items, int64_t T, const float* W, int64_t Cout, int64_t Kw, int64_t dil,
+             const float* bias, k::Act act, TId residual = -1, const std::string& name = "");
   TId dwconv(TId x, int64_t items, int64_t N, const float* W, int64_t Kw, const float* bias,
              bool silu, bool reverse, const std::string& name = "");
   TId token_shift(TId x, int64_t items, int64_t N, int64_t hs, int64_t d,
@@ -186,7 +185,7 @@ class Program {
   float* data(TId t);  // storage of an input/output (or any non-weight) tensor
   const Tensor& tensor(TId t) const { return g_->t(t); }
   void set_ints(IntSlot slot, const int32_t* v, size_t n);  // copied; size fixed at first set
-  void run();  // no heap allocation
+  void run();                                               // no heap allocation
 
   size_t arena_bytes() const { return arena_floats_ * sizeof(float); }
   size_t naive_bytes() const { return naive_floats_ * sizeof(float); }

@@ -62,7 +62,8 @@ Program::Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt)
       d.wtype = opt_.wtype;
       kn.conv = std::make_unique<k::Conv1d>(d, n.w, n.w2);
       kn.flops = 2.0 * n.items * n.n * n.wK * n.wN * n.kw;
-      if (size_t f = kn.conv->scratch_floats()) n.scratch = g_->new_tensor(n.name + ".im2col", 1, int64_t(f));
+      if (size_t f = kn.conv->scratch_floats())
+        n.scratch = g_->new_tensor(n.name + ".im2col", 1, int64_t(f));
     } else if (n.op == Op::attention) {
       const k::AttnDesc& a = n.attn;
       kn.flops = 4.0 * a.B * a.H * a.Nq * (a.Nk + (a.zero_attn ? 1 : 0)) * a.dh;
@@ -142,8 +143,7 @@ void Program::fuse() {
       }
       if (c.op == Op::add_row && !m.w2 && m.act == k::Act::none && m.residual < 0) {
         m.w2 = c.w;
-      } else if (c.op == Op::act && fusable_act(c.act) && m.act == k::Act::none &&
-                 m.residual < 0) {
+      } else if (c.op == Op::act && fusable_act(c.act) && m.act == k::Act::none && m.residual < 0) {
         m.act = c.act;
       } else if (c.op == Op::add && c.alpha == 1 && c.beta == 1 && m.residual < 0) {
         TId r = c.in[0] == y ? c.in[1] : c.in[0];
@@ -267,7 +267,8 @@ std::string Program::check_plan() const {
 float* Program::ptr(TId id) {
   const Tensor& t = g_->tensors_[id];
   switch (t.kind) {
-    case Kind::weight: return const_cast<float*>(t.wptr);
+    case Kind::weight:
+      return const_cast<float*>(t.wptr);
     case Kind::view: {
       const Tensor& r = g_->tensors_[t.base];
       float* b = r.kind == Kind::weight ? const_cast<float*>(r.wptr) : arena_ + r.offset;
@@ -293,7 +294,8 @@ void Program::run() {
   for (size_t i = 0; i < nodes.size(); ++i) {
     const Node& n = nodes[i];
     if (n.dead) continue;
-    auto t0 = opt_.profile ? std::chrono::steady_clock::now() : std::chrono::steady_clock::time_point{};
+    auto t0 =
+        opt_.profile ? std::chrono::steady_clock::now() : std::chrono::steady_clock::time_point{};
     const Tensor& yo = ts[n.out];
     float* y = ptr(n.out);
     auto in = [&](int j) { return ptr(n.in[size_t(j)]); };
@@ -306,7 +308,9 @@ void Program::run() {
       case Op::matmul:
         kerns_[i]->mm->run(in(0), y, ts[n.in[0]].rows, n.residual >= 0 ? ptr(n.residual) : nullptr);
         break;
-      case Op::add_row: k::add_row(in(0), ld(0), n.w, y, yo.ld, yo.rows, yo.cols); break;
+      case Op::add_row:
+        k::add_row(in(0), ld(0), n.w, y, yo.ld, yo.rows, yo.cols);
+        break;
       case Op::act:
         if (y != in(0))
           for (int64_t r = 0; r < yo.rows; ++r)
@@ -366,8 +370,8 @@ void Program::run() {
         k::token_shift(in(0), ld(0), y, yo.ld, n.items, n.n, yo.cols, n.hs, n.shift);
         break;
       case Op::wkv6:
-        k::wkv6(in(0), ld(0), in(1), ld(1), in(2), ld(2), in(3), ld(3), n.w, y, yo.ld, n.items,
-                n.n, yo.cols, n.hs, n.flag);
+        k::wkv6(in(0), ld(0), in(1), ld(1), in(2), ld(2), in(3), ld(3), n.w, y, yo.ld, n.items, n.n,
+                yo.cols, n.hs, n.flag);
         break;
       case Op::scan: {
         k::ScanDesc d;
@@ -425,11 +429,13 @@ std::string Program::dot() const {
   for (size_t i = 0; i < g_->nodes_.size(); ++i) {
     const Node& n = g_->nodes_[i];
     if (n.dead) continue;
-    o << "  n" << i << " [label=\"" << op_name(n.op) << "\\n" << n.name << "\\n"
+    o << "  n" << i << " [label=\"" << op_name(n.op) << "\\n"
+      << n.name << "\\n"
       << ts[n.out].rows << "x" << ts[n.out].cols << "\"];\n";
     for (TId t : n.in) {
       int p = producer[root(t)];
-      if (p >= 0) o << "  n" << p << " -> n" << i << ";\n";
+      if (p >= 0)
+        o << "  n" << p << " -> n" << i << ";\n";
       else if (ts[root(t)].kind == Kind::input)
         o << "  in" << root(t) << " [label=\"" << ts[root(t)].name << "\", shape=ellipse];\n"
           << "  in" << root(t) << " -> n" << i << ";\n";

@@ -32,6 +32,7 @@ inline float act_scalar(float x, Act a) {
     case Act::none:
       return x;
   }
+  return x;
 }
 
 }  // namespace tmo::k::detail

@@ -31,6 +31,7 @@ inline xsimd::batch<float, A> act_vec(xsimd::batch<float, A> x, Act a) {
     case Act::none:
       return x;
   }
+  return x;
 }
 
 // Largest element of a batch.

@@ -208,7 +208,8 @@ void selective_scan(const ScanDesc& d, const float* u, const float* delta, const
 
 // ---------------------------------------------------------------- graph helpers (modulate.cpp)
 namespace tmo::k {
-// Modulation half of AdaLN: y = x * (1 + ss[item, :C]) + ss[item, C:2C], item = row / rows_per_item.
+// Modulation half of AdaLN: y = x * (1 + ss[item, :C]) + ss[item, C:2C], item = row /
+// rows_per_item.
 void modulate(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int64_t C,
               int64_t rows_per_item, const float* ss, int64_t ld_ss);
 // y[r, c] = a[r, c] + b[r, c] * v[c]   (RWKV's lerps: x + xx * maa). y may alias a.

@@ -22,7 +22,8 @@ std::vector<float> transposed(const float* w, int64_t K, int64_t N) {
 // Columns [c0, c0 + n) of an (R, ld) matrix, contiguous.
 std::vector<float> col_slice(const float* w, int64_t R, int64_t ld, int64_t c0, int64_t n) {
   std::vector<float> s(static_cast<size_t>(R * n));
-  for (int64_t r = 0; r < R; ++r) std::memcpy(&s[size_t(r * n)], w + r * ld + c0, sizeof(float) * n);
+  for (int64_t r = 0; r < R; ++r)
+    std::memcpy(&s[size_t(r * n)], w + r * ld + c0, sizeof(float) * n);
   return s;
 }
 
@@ -48,8 +49,8 @@ g::TId lpa_local(Ctx& x, const std::string& p, int block, g::TId a, g::TId ss1, 
   g::TId u = x.G.zero_padded(a, x.B, x.T, g::IntSlot::valid, p + "zero_padded");
   g::TId h = u;
   if (block > 0) h = x.G.adaln(u, ss1, x.T, kAdaEps, true, p + "norm1");
-  h = x.G.conv1d(h, x.B, x.T, x.w(p + "conv1.weight"), C, 3, 1, x.w(p + "conv1.bias"),
-                 k::Act::none, -1, p + "conv1");
+  h = x.G.conv1d(h, x.B, x.T, x.w(p + "conv1.weight"), C, 3, 1, x.w(p + "conv1.bias"), k::Act::none,
+                 -1, p + "conv1");
   h = x.G.adaln(h, ss2, x.T, kAdaEps, true, p + "norm2");
   return x.G.conv1d(h, x.B, x.T, x.w(p + "conv2.weight"), C, 1, 1, x.w(p + "conv2.bias"),
                     k::Act::none, u, p + "conv2");
@@ -58,7 +59,8 @@ g::TId lpa_local(Ctx& x, const std::string& p, int block, g::TId a, g::TId ss1, 
 // Transformer mixer: h1 = X + MHA(AdaLN(X)), add_zero_attn, key padding over 2*valid rows.
 g::TId mix_transformer(Ctx& x, const std::string& p, g::TId X) {
   const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T, R = x.B * N;
-  g::TId n1 = x.G.adaln(X, x.ada_ss(p + "sa_block.norm.", D), N, kAdaEps, false, p + "sa_block.norm");
+  g::TId n1 =
+      x.G.adaln(X, x.ada_ss(p + "sa_block.norm.", D), N, kAdaEps, false, p + "sa_block.norm");
   std::string a = p + "sa_block.attention.";
   g::TId qkv = x.G.linear(n1, x.w(a + "in_proj_weight"), 3 * D, x.w(a + "in_proj_bias"),
                           k::Act::none, -1, a + "qkv");
@@ -68,9 +70,9 @@ g::TId mix_transformer(Ctx& x, const std::string& p, g::TId X) {
   d.H = x.c.num_heads;
   d.dh = D / d.H;
   d.zero_attn = true;
-  g::TId att = x.G.attention(x.G.view(qkv, 0, R, 0, D), x.G.view(qkv, 0, R, D, D),
-                             x.G.view(qkv, 0, R, 2 * D, D), d, g::IntSlot::valid_rows2,
-                             a + "attention");
+  g::TId att =
+      x.G.attention(x.G.view(qkv, 0, R, 0, D), x.G.view(qkv, 0, R, D, D),
+                    x.G.view(qkv, 0, R, 2 * D, D), d, g::IntSlot::valid_rows2, a + "attention");
   return x.G.linear(att, x.w(a + "out_proj.weight"), D, x.w(a + "out_proj.bias"), k::Act::none, X,
                     a + "out_proj");
 }
@@ -108,8 +110,8 @@ g::TId mix_rwkv(Ctx& x, const std::string& p, g::TId X) {
                        k::Act::tanh, -1, a + "decay_w1");
   wd = G.linear(wd, G.own(transposed(x.w(a + "time_decay_w2"), Ld, D)), D, x.w(a + "time_decay"),
                 k::Act::none, -1, a + "decay_w2");
-  g::TId y = G.wkv6(r, kk, v, wd, x.w(a + "time_faaaa"), x.B, N, hs, x.c.direction == "bi",
-                    a + "wkv");
+  g::TId y =
+      G.wkv6(r, kk, v, wd, x.w(a + "time_faaaa"), x.B, N, hs, x.c.direction == "bi", a + "wkv");
   y = G.groupnorm(y, D / hs, x.w(a + "ln_x.weight"), x.w(a + "ln_x.bias"), 1e-5f, a + "ln_x");
   y = G.mul_act(y, gt, k::Act::none, a + "gate_mul");
   return G.linear(y, x.w(a + "output.weight"), D, nullptr, k::Act::none, X, a + "output");
@@ -126,9 +128,11 @@ g::TId ffn_rwkv(Ctx& x, const std::string& p, g::TId Y) {
   g::TId d = G.add(h, xx, 1, -1, f + "x_minus_xx");
   g::TId xk = G.mul_col(xx, d, x.w(f + "spatial_mix_k"), f + "xk");
   g::TId xr = G.mul_col(xx, d, x.w(f + "spatial_mix_r"), f + "xr");
-  g::TId kk = G.linear(xk, x.w(f + "key.weight"), x.c.ff_size, nullptr, k::Act::relu_sq, -1, f + "key");
+  g::TId kk =
+      G.linear(xk, x.w(f + "key.weight"), x.c.ff_size, nullptr, k::Act::relu_sq, -1, f + "key");
   g::TId kv = G.linear(kk, x.w(f + "value.weight"), D, nullptr, k::Act::none, -1, f + "value");
-  g::TId r = G.linear(xr, x.w(f + "receptance.weight"), D, nullptr, k::Act::none, -1, f + "receptance");
+  g::TId r =
+      G.linear(xr, x.w(f + "receptance.weight"), D, nullptr, k::Act::none, -1, f + "receptance");
   return G.add(Y, G.mul_act(kv, r, k::Act::sigmoid, f + "gate"), 1, 1, f + "residual");
 }
 
@@ -143,7 +147,8 @@ g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
   const int64_t rank = x.m.shape("decoder.net." + q + "dt_proj.weight")[1];
   const int64_t Kw = x.m.shape("decoder.net." + q + "conv1d.weight")[2];
   g::TId h = G.adaln(X, x.ada_ss(p + "mix_norm.", D), N, kAdaEps, false, p + "mix_norm");
-  g::TId uz = G.linear(h, x.w(q + "in_proj.weight"), 2 * di, nullptr, k::Act::none, -1, q + "in_proj");
+  g::TId uz =
+      G.linear(h, x.w(q + "in_proj.weight"), 2 * di, nullptr, k::Act::none, -1, q + "in_proj");
   g::TId u = G.view(uz, 0, R, 0, di), z = G.view(uz, 0, R, di, di);
   const bool bi = x.c.direction == "bi";
   g::TId y = -1;
@@ -160,8 +165,8 @@ g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
     std::vector<float> A(static_cast<size_t>(di * S));
     for (size_t i = 0; i < A.size(); ++i) A[i] = -std::exp(alog[i]);
     y = G.scan(uc, delta, G.view(dbc, 0, R, rank, S), G.view(dbc, 0, R, rank + S, S), z,
-               x.w(q + "dt_proj" + sfx + ".bias"), G.own(std::move(A)), x.w(q + (dir ? "D_b" : "D")),
-               x.B, N, rev, y, q + "scan" + sfx);
+               x.w(q + "dt_proj" + sfx + ".bias"), G.own(std::move(A)),
+               x.w(q + (dir ? "D_b" : "D")), x.B, N, rev, y, q + "scan" + sfx);
   }
   // (y_f + y_b) / 2 folded into the projection: 0.5 * W is exact in floating point.
   const float* wo = x.w(q + "out_proj.weight");
@@ -173,8 +178,8 @@ g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
 
 // Transformer FFN: out = Y + linear2(gelu(linear1(AdaLN(Y)))).
 // `who` only names the nodes (InterGen runs the same weights once per person).
-g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, int64_t rows_per_item,
-                       int64_t width, g::TId ss, const std::string& who = "") {
+g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, int64_t rows_per_item, int64_t width,
+                       g::TId ss, const std::string& who = "") {
   const std::string f = p + "ffn.", nm = p + who + "ffn.";
   g::TId h = x.G.adaln(Y, ss, rows_per_item, kAdaEps, false, nm + "norm");
   h = x.G.linear(h, x.w(f + "linear1.weight"), x.c.ff_size, x.w(f + "linear1.bias"), k::Act::gelu,
@@ -266,18 +271,20 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
       g::TId n1 = G.adaln(xs, ss_sa, T_, kAdaEps, false, sa + who + "norm");
       g::TId qkv = G.linear(n1, x.w(sa + "attention.in_proj_weight"), 3 * C,
                             x.w(sa + "attention.in_proj_bias"), k::Act::none, -1, sa + who + "qkv");
-      g::TId att = G.attention(G.view(qkv, 0, BT, 0, C), G.view(qkv, 0, BT, C, C),
-                               G.view(qkv, 0, BT, 2 * C, C), d, g::IntSlot::valid,
-                               sa + who + "attention");
-      g::TId h1 = G.linear(att, x.w(sa + "attention.out_proj.weight"), C,
-                           x.w(sa + "attention.out_proj.bias"), k::Act::none, xs, sa + who + "out_proj");
+      g::TId att =
+          G.attention(G.view(qkv, 0, BT, 0, C), G.view(qkv, 0, BT, C, C),
+                      G.view(qkv, 0, BT, 2 * C, C), d, g::IntSlot::valid, sa + who + "attention");
+      g::TId h1 =
+          G.linear(att, x.w(sa + "attention.out_proj.weight"), C,
+                   x.w(sa + "attention.out_proj.bias"), k::Act::none, xs, sa + who + "out_proj");
       g::TId nq = G.adaln(h1, ss_ca, T_, kAdaEps, false, ca + who + "norm");
       g::TId q = G.linear(nq, ca_w, C, ca_b, k::Act::none, -1, ca + who + "q");
       g::TId o = kv[1 - s];
       g::TId att2 = G.attention(q, G.view(o, 0, BT, 0, C), G.view(o, 0, BT, C, C), d,
                                 g::IntSlot::valid, ca + who + "attention");
-      g::TId h2 = G.linear(att2, x.w(ca + "attention.out_proj.weight"), C,
-                           x.w(ca + "attention.out_proj.bias"), k::Act::none, h1, ca + who + "out_proj");
+      g::TId h2 =
+          G.linear(att2, x.w(ca + "attention.out_proj.weight"), C,
+                   x.w(ca + "attention.out_proj.bias"), k::Act::none, h1, ca + who + "out_proj");
       out[s] = ffn_transformer(x, p, h2, T_, C, ss_ff, who);
     }
     a = out[0];
@@ -317,10 +324,14 @@ Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
                        w("motion_embed.bias"), k::Act::none, pet, "motion_embed.a");
   g::TId b = G->linear(G->view(x_, 0, BT, P_, P_), w("motion_embed.weight"), C,
                        w("motion_embed.bias"), k::Act::none, pet, "motion_embed.b");
-  if (c.arch == "intergen") build_intergen(*G, a, b, semb);
-  else build_timotion(*G, a, b, semb);
-  out_a_ = G->linear(a, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.a");
-  out_b_ = G->linear(b, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.b");
+  if (c.arch == "intergen")
+    build_intergen(*G, a, b, semb);
+  else
+    build_timotion(*G, a, b, semb);
+  out_a_ =
+      G->linear(a, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.a");
+  out_b_ =
+      G->linear(b, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.b");
   G->mark_output(out_a_);
   G->mark_output(out_b_);
   pe_ = w("embed_timestep.sequence_pos_encoder.pe");

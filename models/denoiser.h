@@ -22,11 +22,11 @@ class Denoiser {
   int64_t motion_dim() const { return 2 * P_; }  // 524
 
   // Inputs, written in place before run():
-  float* x();                      // (B, T, 524) normalized motion
+  float* x();                            // (B, T, 524) normalized motion
   void set_timesteps(const int32_t* t);  // B original-scale steps (0..999)
-  float* cond();                   // (B, 768) text conditions (zeros for the unconditional half)
+  float* cond();  // (B, 768) text conditions (zeros for the unconditional half)
   void set_lengths(const int32_t* valid);  // B valid frame counts (null: all T)
-  void run();  // no heap allocation
+  void run();                              // no heap allocation
   // Output: x0 prediction of person p (0, 1) of item b at frame t: out(p)[ (b*T + t) * 262 + j ]
   const float* out(int p);
   // Copies the prediction into (B, T, 524) layout.

@@ -38,8 +38,8 @@ float silu(float v) { return float(v / (1.0 + std::exp(-double(v)))); }
 struct MLP {
   int64_t M = 37, K = 33, H = 70, N = 33;
   std::vector<float> x = rnd(size_t(M * K), 1), W1 = rnd(size_t(H * K), 2, 0.2f),
-                     b1 = rnd(size_t(H), 3), W2 = rnd(size_t(N * H), 4, 0.2f), b2 = rnd(size_t(N), 5),
-                     ss = rnd(size_t(2 * K), 6, 0.5f);
+                     b1 = rnd(size_t(H), 3), W2 = rnd(size_t(N * H), 4, 0.2f),
+                     b2 = rnd(size_t(N), 5), ss = rnd(size_t(2 * K), 6, 0.5f);
   // y = x + W2 gelu(W1 adaln(x) + b1) + b2, with one item of M rows
   std::shared_ptr<g::Graph> build(g::TId& in, g::TId& out) const {
     auto G = std::make_shared<g::Graph>();
@@ -60,9 +60,9 @@ struct MLP {
       for (int64_t k = 0; k < K; ++k) var += std::pow(x[size_t(m * K + k)] - mu, 2);
       var /= K;
       for (int64_t k = 0; k < K; ++k)
-        h[size_t(m * K + k)] = float((x[size_t(m * K + k)] - mu) / std::sqrt(var + 1e-6) *
-                                         (1 + ss[size_t(k)]) +
-                                     ss[size_t(K + k)]);
+        h[size_t(m * K + k)] =
+            float((x[size_t(m * K + k)] - mu) / std::sqrt(var + 1e-6) * (1 + ss[size_t(k)]) +
+                  ss[size_t(K + k)]);
     }
     std::vector<float> a = ref_linear(h, M, K, W1, H, b1.data());
     for (auto& v : a) v = gelu(v);
@@ -155,14 +155,20 @@ TEST(Graph, RandomGraphsPlanAndFuse) {
                           rng() % 2 ? k::Act::gelu : k::Act::none, res);
           break;
         }
-        case 1: cur = G->act(cur, k::Act::silu); break;
-        case 2: cur = G->layernorm(cur, nullptr, nullptr, 1e-5f); break;
+        case 1:
+          cur = G->act(cur, k::Act::silu);
+          break;
+        case 2:
+          cur = G->layernorm(cur, nullptr, nullptr, 1e-5f);
+          break;
         case 3: {
           g::TId other = live[rng() % live.size()];
           if (G->t(other).cols == c) cur = G->add(cur, other, 0.5f, 2.0f);
           break;
         }
-        default: cur = G->copy(cur); break;
+        default:
+          cur = G->copy(cur);
+          break;
       }
       live.push_back(cur);
     }

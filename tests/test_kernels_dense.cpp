@@ -18,7 +18,7 @@ using k::Act;
 
 namespace {
 
-const Act kActs[] = {Act::none, Act::gelu,    Act::silu,   Act::quick_gelu,
+const Act kActs[] = {Act::none, Act::gelu,    Act::silu,    Act::quick_gelu,
                      Act::relu, Act::relu_sq, Act::sigmoid, Act::tanh};
 const char* act_name(Act a) {
   const char* n[] = {"none", "gelu", "silu", "quick_gelu", "relu", "relu_sq", "sigmoid", "tanh"};

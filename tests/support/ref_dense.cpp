@@ -25,6 +25,7 @@ double ref_act(double x, k::Act a) {
     case k::Act::none:
       return x;
   }
+  return x;
 }
 
 std::vector<float> ref_matmul(const float* X, int64_t ldx, const float* W, const float* bias,

@@ -25,7 +25,9 @@ void add_bench(CLI::App& app) {
   static int frames = 210, steps = 50, threads = 0;
   static bool json = false, profile = false;
   auto* om = sub->add_option("--model", model, "model file");
-  auto* op = sub->add_option("--preset", preset, "a synthetic preset instead (transformer, rwkv, mamba, intergen, tiny-*)");
+  auto* op =
+      sub->add_option("--preset", preset,
+                      "a synthetic preset instead (transformer, rwkv, mamba, intergen, tiny-*)");
   om->excludes(op);
   sub->add_option("--frames", frames, "frames")->capture_default_str();
   sub->add_option("--steps", steps, "DDIM steps")->capture_default_str();

@@ -85,9 +85,9 @@ double now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-void run_sampler(const GenArgs& a, std::shared_ptr<const ModelFile> m, const std::vector<float>& cond,
-                 std::vector<float>& x, int64_t B, int64_t T, const float* gt,
-                 const std::string& title) {
+void run_sampler(const GenArgs& a, std::shared_ptr<const ModelFile> m,
+                 const std::vector<float>& cond, std::vector<float>& x, int64_t B, int64_t T,
+                 const float* gt, const std::string& title) {
   const double cfg = a.cfg < 0 ? m->config().default_cfg : a.cfg;
   auto opt = compile_options(a.precision, a.profile);
   diff::Sampler s(m, B, T, a.steps, cfg != 1.0, opt);
@@ -123,7 +123,8 @@ void add_generate(CLI::App& app) {
   sub->add_option("--frames", a.frames, "frames per motion, 1 to 1000 (default 210; 30 fps)");
   sub->add_option("--noise", a.noise, "initial noise (B, T, 524) .npy: sets B and T");
   sub->add_option("--cond", a.cond, "text conditions (B, 768) .npy instead of --text");
-  sub->add_flag("--raw", a.raw, "write the normalized (B, T, 524) sample as the sampler returns it");
+  sub->add_flag("--raw", a.raw,
+                "write the normalized (B, T, 524) sample as the sampler returns it");
   sub->callback([] {
     set_threads(a.threads);
     check_common(a);
@@ -172,12 +173,15 @@ void add_generate(CLI::App& app) {
 
 void add_inbetween(CLI::App& app) {
   auto* sub = app.add_subcommand(
-      "inbetween", "motion in-betweening (paper, Algorithm 1): keep both ends of a motion, fill the middle");
+      "inbetween",
+      "motion in-betweening (paper, Algorithm 1): keep both ends of a motion, fill the middle");
   static GenArgs a;
   add_common(sub, a);
   sub->add_option("--text", a.texts, "the prompt")->required();
-  sub->add_option("--motion", a.motion, "ground-truth motion (T, 2, 262) .npy, denormalized")->required();
-  sub->add_option("--ratio", a.ratio, "fraction of frames fixed at each end")->capture_default_str();
+  sub->add_option("--motion", a.motion, "ground-truth motion (T, 2, 262) .npy, denormalized")
+      ->required();
+  sub->add_option("--ratio", a.ratio, "fraction of frames fixed at each end")
+      ->capture_default_str();
   sub->add_flag("--raw", a.raw, "write the normalized (1, T, 524) sample");
   sub->callback([] {
     set_threads(a.threads);

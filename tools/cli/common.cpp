@@ -49,9 +49,12 @@ void set_threads(int n) {
 g::CompileOptions compile_options(const std::string& precision, bool profile) {
   g::CompileOptions o;
   o.profile = profile;
-  if (precision == "fp32" || precision == "f32") o.wtype = k::WType::f32;
-  else if (precision == "bf16") o.wtype = k::WType::bf16;
-  else throw Error("--precision must be fp32 or bf16, not '" + precision + "'");
+  if (precision == "fp32" || precision == "f32")
+    o.wtype = k::WType::f32;
+  else if (precision == "bf16")
+    o.wtype = k::WType::bf16;
+  else
+    throw Error("--precision must be fp32 or bf16, not '" + precision + "'");
   return o;
 }
 
@@ -91,7 +94,8 @@ void check_writable(const std::string& path, const std::string& what) {
   if (fs::is_directory(p, ec)) throw Error(what + " " + path + " is a folder, not a file");
 }
 
-Progress::Progress(std::string label) : label_(std::move(label)), tty_(::isatty(2)), start_(now_s()) {}
+Progress::Progress(std::string label)
+    : label_(std::move(label)), tty_(::isatty(2)), start_(now_s()) {}
 
 bool Progress::operator()(int done, int total) {
   if (!tty_) return true;

@@ -13,7 +13,8 @@ void denormalize(std::vector<float>& x, const std::vector<float>& mean,
   for (size_t i = 0; i < x.size(); ++i) x[i] = x[i] * std[i % kP] + mean[i % kP];
 }
 
-void normalize(std::vector<float>& x, const std::vector<float>& mean, const std::vector<float>& std) {
+void normalize(std::vector<float>& x, const std::vector<float>& mean,
+               const std::vector<float>& std) {
   for (size_t i = 0; i < x.size(); ++i) x[i] = (x[i] - mean[i % kP]) / std[i % kP];
 }
 
@@ -32,7 +33,8 @@ std::vector<float> smooth_joints(const std::vector<float>& j, int64_t T, double 
   int64_t r = int64_t(4.0 * sigma + 0.5);
   std::vector<double> w(static_cast<size_t>(2 * r + 1));
   double sum = 0;
-  for (int64_t i = -r; i <= r; ++i) sum += w[size_t(i + r)] = std::exp(-0.5 * double(i * i) / (sigma * sigma));
+  for (int64_t i = -r; i <= r; ++i)
+    sum += w[size_t(i + r)] = std::exp(-0.5 * double(i * i) / (sigma * sigma));
   for (double& v : w) v /= sum;
   const int64_t per = kJ * 3, P = int64_t(j.size()) / (T * per);
   std::vector<float> out(j.size());
@@ -54,11 +56,20 @@ std::string html_escape(const std::string& s) {
   std::string o;
   for (char c : s) {
     switch (c) {
-      case '<': o += "&lt;"; break;
-      case '>': o += "&gt;"; break;
-      case '&': o += "&amp;"; break;
-      case '"': o += "&quot;"; break;
-      default: o += c;
+      case '<':
+        o += "&lt;";
+        break;
+      case '>':
+        o += "&gt;";
+        break;
+      case '&':
+        o += "&amp;";
+        break;
+      case '"':
+        o += "&quot;";
+        break;
+      default:
+        o += c;
     }
   }
   return o;
@@ -66,13 +77,16 @@ std::string html_escape(const std::string& s) {
 std::string js_string(const std::string& s) {
   std::string o = "\"";
   for (unsigned char c : s) {
-    if (c == '"' || c == '\\') o += '\\', o += char(c);
-    else if (c == '<') o += "\\u003c";
+    if (c == '"' || c == '\\')
+      o += '\\', o += char(c);
+    else if (c == '<')
+      o += "\\u003c";
     else if (c < 0x20) {
       char b[8];
       std::snprintf(b, sizeof b, "\\u%04x", c);
       o += b;
-    } else o += char(c);
+    } else
+      o += char(c);
   }
   return o + "\"";
 }
@@ -85,7 +99,8 @@ std::string viewer_html(const std::vector<float>& jn, int64_t B, int64_t T, int6
     data += p ? ",[" : "[";
     for (int64_t i = 0; i < T * kJ * 3; ++i) {
       char buf[24];
-      std::snprintf(buf, sizeof buf, "%s%.4g", i ? "," : "", jn[size_t((b * 2 + p) * T * kJ * 3 + i)]);
+      std::snprintf(buf, sizeof buf, "%s%.4g", i ? "," : "",
+                    jn[size_t((b * 2 + p) * T * kJ * 3 + i)]);
       data += buf;
     }
     data += "]";
@@ -95,7 +110,8 @@ std::string viewer_html(const std::vector<float>& jn, int64_t B, int64_t T, int6
   h += "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>" + html_escape(title) +
        "</title>\n<style>body{margin:0;background:#15171c;color:#ddd;font:14px sans-serif}"
        "#bar{position:fixed;left:0;right:0;bottom:0;padding:8px 12px;background:#0008;display:flex;"
-       "gap:10px;align-items:center}#t{flex:1}h1{position:fixed;top:0;left:0;margin:0;padding:10px 14px;"
+       "gap:10px;align-items:center}#t{flex:1}h1{position:fixed;top:0;left:0;margin:0;padding:10px "
+       "14px;"
        "font-size:17px;font-weight:500}canvas{display:block}</style></head><body>\n<h1>" +
        html_escape(title) +
        "</h1><canvas id=\"c\"></canvas>\n<div id=\"bar\"><button id=\"play\">pause</button>"

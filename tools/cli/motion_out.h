@@ -11,7 +11,8 @@ namespace tmo::cli {
 void denormalize(std::vector<float>& x, const std::vector<float>& mean,
                  const std::vector<float>& std);
 // (x - mean) / std per person, in place.
-void normalize(std::vector<float>& x, const std::vector<float>& mean, const std::vector<float>& std);
+void normalize(std::vector<float>& x, const std::vector<float>& mean,
+               const std::vector<float>& std);
 // Joint positions (B, 2, T, 22, 3) from denormalized (B, T, 2, 262) motion (its first 66 floats).
 std::vector<float> joints(const std::vector<float>& motion, int64_t B, int64_t T);
 // Temporal Gaussian smoothing of joints (T, 22, 3) per person, sigma in frames, edge mode
