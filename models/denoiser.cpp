@@ -353,9 +353,15 @@ void Denoiser::set_timesteps(const int32_t* t) {
 }
 
 void Denoiser::set_lengths(const int32_t* valid) {
+  const ModelConfig& c = model_->config();
   for (int64_t b = 0; b < B_; ++b) {
     int32_t v = valid ? valid[b] : int32_t(T_);
     if (v < 1 || v > T_) throw Error("valid length out of range");
+    // Key padding is the official semantics of attention; the scans of the RWKV and Mamba
+    // mixers have none (mixers.md defines no mask), so padded batches are refused there.
+    if (v < T_ && c.arch == "timotion" && c.mixer != "transformer")
+      throw Error("pairs of different lengths in one batch need the transformer mixer (" + c.mixer +
+                  " defines no padding)");
     valid_[size_t(b)] = v;
     valid2_[size_t(b)] = 2 * v;
   }

@@ -1,0 +1,87 @@
+// Pairs of different lengths share a batch (key padding): each pair's prediction equals the
+// same pair run alone at its own length.
+//
+// Not for LPA: the official semantics zero the padded frames of LPA's input, but blocks i > 0
+// then apply AdaLN + SiLU before the k=3 convolution, which turns those zeros into
+// silu(shift) and lets them reach the last valid frame; a pair run alone sees true zero
+// padding there. So an LPA model's padded batch is the official computation, not the
+// one-by-one one (LpaPaddingFollowsTheOfficialMasking checks the first block, where the two agree).
+#include <cstring>
+#include <random>
+
+#include "models/denoiser.h"
+#include "models/synthetic.h"
+#include "support/support.h"
+
+using namespace tmo;
+
+namespace {
+
+std::vector<float> rnd(size_t n, uint32_t seed) {
+  std::mt19937 g(seed);
+  std::normal_distribution<float> d;
+  std::vector<float> v(n);
+  for (auto& x : v) x = d(g);
+  return v;
+}
+
+void expect_mixed_equals_one_by_one(std::shared_ptr<const ModelFile> m) {
+  const int64_t T = 30, F = 524, W = 768;
+  const int32_t valid[2] = {30, 19};
+  const int32_t ts[2] = {640, 120};
+  std::vector<float> x = rnd(size_t(2 * T * F), 1), cond = rnd(size_t(2 * W), 2);
+  Denoiser both(m, 2, T);
+  std::memcpy(both.x(), x.data(), x.size() * 4);
+  std::memcpy(both.cond(), cond.data(), cond.size() * 4);
+  both.set_timesteps(ts);
+  both.set_lengths(valid);
+  both.run();
+  std::vector<float> yb(x.size());
+  both.read(yb.data());
+  for (int b = 0; b < 2; ++b) {
+    const int64_t Tb = valid[b];
+    Denoiser one(m, 1, Tb);
+    std::memcpy(one.x(), x.data() + b * T * F, size_t(Tb * F) * 4);
+    std::memcpy(one.cond(), cond.data() + b * W, size_t(W) * 4);
+    one.set_timesteps(&ts[b]);
+    one.run();
+    std::vector<float> y1(size_t(Tb * F));
+    one.read(y1.data());
+    double e = test::rel_err(yb.data() + b * T * F, y1.data(), y1.size());
+    EXPECT_LT(e, 1e-5) << "pair " << b << " of length " << Tb;
+  }
+}
+
+class Batching : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(Batching, MixedLengthsEqualOneByOne) {
+  expect_mixed_equals_one_by_one(ModelFile::from_memory(make_synthetic(GetParam(), 3), GetParam()));
+}
+
+TEST(Batching, LpaPaddingFollowsTheOfficialMasking) {
+  ModelConfig c = preset_config("tiny-transformer");
+  c.num_layers = 1;  // block 0 has no norm1: zeroed padded frames are the conv's zero padding
+  expect_mixed_equals_one_by_one(ModelFile::from_memory(make_synthetic(c, 3, {}), "lpa-1-block"));
+}
+
+INSTANTIATE_TEST_SUITE_P(Presets, Batching,
+                         ::testing::Values("tiny-transformer-nolpa", "tiny-intergen"),
+                         [](const auto& i) {
+                           std::string s = i.param;
+                           for (char& c : s)
+                             if (c == '-') c = '_';
+                           return s;
+                         });
+
+TEST(Batching, ScanMixersRefusePadding) {
+  for (const char* p : {"tiny-rwkv", "tiny-mamba"}) {
+    auto m = ModelFile::from_memory(make_synthetic(p, 3), p);
+    Denoiser net(m, 2, 10);
+    const int32_t valid[2] = {10, 7};
+    EXPECT_THROW(net.set_lengths(valid), Error) << p;
+    const int32_t full[2] = {10, 10};
+    EXPECT_NO_THROW(net.set_lengths(full)) << p;
+  }
+}
+
+}  // namespace
