@@ -165,6 +165,9 @@ struct CompileOptions {
   bool fuse = true;
   k::WType wtype = k::WType::f32;  // matrix-product weights: f32 or bf16
   bool profile = false;            // time every node
+  // Matrix products through oneDNN's primitive instead of the native kernels (for comparison;
+  // oneDNN allocates inside execute(), so run() is then no longer allocation-free).
+  bool onednn_matmul = false;
 };
 
 struct NodeStat {

@@ -13,6 +13,7 @@ namespace tmo::g {
 
 struct Program::Kern {
   std::unique_ptr<k::Matmul> mm;
+  std::unique_ptr<k::OnednnMatmul> dm;
   std::unique_ptr<k::Conv1d> conv;
   double flops = 0;
 };
@@ -47,7 +48,10 @@ Program::Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt)
       d.residual = n.residual >= 0;
       if (d.residual) d.ldr = g_->t(n.residual).ld;
       d.wtype = opt_.wtype;
-      kn.mm = std::make_unique<k::Matmul>(d, n.w, n.w2);
+      if (opt_.onednn_matmul)
+        kn.dm = std::make_unique<k::OnednnMatmul>(d, n.w, n.w2);
+      else
+        kn.mm = std::make_unique<k::Matmul>(d, n.w, n.w2);
       kn.flops = 2.0 * x.rows * n.wK * n.wN;
     } else if (n.op == Op::conv1d) {
       k::Conv1dDesc d;
@@ -306,7 +310,12 @@ void Program::run() {
     };
     switch (n.op) {
       case Op::matmul:
-        kerns_[i]->mm->run(in(0), y, ts[n.in[0]].rows, n.residual >= 0 ? ptr(n.residual) : nullptr);
+        if (kerns_[i]->dm)
+          kerns_[i]->dm->run(in(0), y, ts[n.in[0]].rows,
+                             n.residual >= 0 ? ptr(n.residual) : nullptr);
+        else
+          kerns_[i]->mm->run(in(0), y, ts[n.in[0]].rows,
+                             n.residual >= 0 ? ptr(n.residual) : nullptr);
         break;
       case Op::add_row:
         k::add_row(in(0), ld(0), n.w, y, yo.ld, yo.rows, yo.cols);

@@ -216,3 +216,25 @@ void modulate(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, 
 void mul_col(const float* a, int64_t lda, const float* b, int64_t ldb, const float* v, float* y,
              int64_t ldy, int64_t rows, int64_t cols);
 }  // namespace tmo::k
+
+// ---------------------------------------------------------------- oneDNN matrix product
+namespace tmo::k {
+// The same contract as Matmul (Y = epi(X W^T + b) + R), computed by oneDNN's matmul primitive,
+// created once for (max_M, K, N) with the weights reordered into its preferred layout and the
+// epilogue as post-ops (eltwise, binary_add). It is the reference implementation the native
+// kernels are measured against (timotion-microbench, `--matmul onednn`): oneDNN 2.6's
+// execute() allocates on every call, so the sampling loop uses Matmul by default.
+class OnednnMatmul {
+ public:
+  OnednnMatmul(const MatmulDesc& desc, const float* W, const float* bias);
+  ~OnednnMatmul();
+  OnednnMatmul(const OnednnMatmul&) = delete;
+  OnednnMatmul& operator=(const OnednnMatmul&) = delete;
+  void run(const float* X, float* Y, int64_t M, const float* R = nullptr) const;
+  const char* impl_name() const;  // oneDNN's implementation string, e.g. "brg:avx512_core"
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+}  // namespace tmo::k

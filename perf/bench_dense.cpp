@@ -26,6 +26,7 @@ std::vector<float> rnd(size_t n, uint32_t seed) {
   return v;
 }
 
+template <class MM>
 void matmul(benchmark::State& st, k::WType wt) {
   set_threads();
   const int64_t M = st.range(0), K = st.range(1), N = st.range(2);
@@ -37,7 +38,7 @@ void matmul(benchmark::State& st, k::WType wt) {
   d.N = N;
   d.bias = true;
   d.wtype = wt;
-  k::Matmul mm(d, W.data(), b.data());
+  MM mm(d, W.data(), b.data());
   st.SetLabel(mm.impl_name());
   for (auto _ : st) {
     mm.run(X.data(), Y.data(), M);
@@ -46,11 +47,14 @@ void matmul(benchmark::State& st, k::WType wt) {
   st.counters["FLOP/s"] =
       benchmark::Counter(2.0 * M * K * N, benchmark::Counter::kIsIterationInvariantRate);
 }
-void matmul_f32(benchmark::State& st) { matmul(st, k::WType::f32); }
-void matmul_bf16(benchmark::State& st) { matmul(st, k::WType::bf16); }
+// Native kernels (what the engine runs) and oneDNN's primitive on the same shapes, side by side.
+void matmul_f32(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::f32); }
+void matmul_bf16(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::bf16); }
+void matmul_onednn_f32(benchmark::State& st) { matmul<k::OnednnMatmul>(st, k::WType::f32); }
+void matmul_onednn_bf16(benchmark::State& st) { matmul<k::OnednnMatmul>(st, k::WType::bf16); }
+// Names: matmul_f32/M/K/N, e.g. matmul_f32/840/1024/3072 (QKV with CFG batch 2).
 #define TMO_MM_ARGS             \
-  ArgNames({"M", "K", "N"})     \
-      ->Args({840, 1024, 3072}) \
+  Args({840, 1024, 3072})       \
       ->Args({840, 1024, 1024}) \
       ->Args({840, 1024, 2048}) \
       ->Args({840, 2048, 1024}) \
@@ -60,6 +64,8 @@ void matmul_bf16(benchmark::State& st) { matmul(st, k::WType::bf16); }
       ->UseRealTime()
 BENCHMARK(matmul_f32)->TMO_MM_ARGS;
 BENCHMARK(matmul_bf16)->TMO_MM_ARGS;
+BENCHMARK(matmul_onednn_f32)->TMO_MM_ARGS;
+BENCHMARK(matmul_onednn_bf16)->TMO_MM_ARGS;
 
 void attention(benchmark::State& st) {
   set_threads();

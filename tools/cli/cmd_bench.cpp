@@ -21,7 +21,7 @@ static double now_s() {
 
 void add_bench(CLI::App& app) {
   auto* sub = app.add_subcommand("bench", "time one full sample (ddim + CFG) and one network call");
-  static std::string model, preset, precision = "fp32";
+  static std::string model, preset, precision = "fp32", matmul = "native";
   static int frames = 210, steps = 50, threads = 0;
   static bool json = false, profile = false;
   auto* om = sub->add_option("--model", model, "model file");
@@ -34,6 +34,8 @@ void add_bench(CLI::App& app) {
   sub->add_option("--threads", threads, "threads (default: all cores)");
   sub->add_option("--precision", precision, "fp32 | bf16")->capture_default_str();
   sub->add_flag("--json", json, "one JSON object on stdout");
+  sub->add_option("--matmul", matmul, "matrix products: native or onednn (for comparison)")
+      ->capture_default_str();
   sub->add_flag("--profile", profile, "per-op time table of the sampling run (stderr)");
   sub->callback([] {
     set_threads(threads);
@@ -42,7 +44,7 @@ void add_bench(CLI::App& app) {
     if (model.empty() && preset.empty()) throw Error("give --model M or --preset NAME");
     auto m = model.empty() ? load_preset(preset, 0) : load_model(model);
     const int64_t T = frames, F = 2 * m->config().motion_dim, W = m->config().clip_width;
-    auto opt = compile_options(precision, profile);
+    auto opt = compile_options(precision, profile, matmul);
     double t0 = now_s();
     diff::Sampler s(m, 1, T, steps, true, opt);
     double compile_s = now_s() - t0;
@@ -78,11 +80,12 @@ void add_bench(CLI::App& app) {
           "\"seconds_per_call\": %.5f, \"gflops_per_second\": %.2f, \"gflop_per_sample\": %.2f, "
           "\"peak_rss_bytes\": %lld, \"allocations_in_loop\": %llu, \"allocation_hooks\": %s, "
           "\"arena_bytes\": %zu, \"naive_bytes\": %zu, \"compile_seconds\": %.3f, \"threads\": %d, "
-          "\"precision\": \"%s\", \"frames\": %d, \"steps\": %d}\n",
+          "\"precision\": \"%s\", \"matmul\": \"%s\", \"frames\": %d, \"steps\": %d}\n",
           src.c_str(), m->config().arch.c_str(), m->config().mixer.c_str(), sample_s, call_s,
           flops / sample_s * 1e-9, flops * 1e-9, rss, (unsigned long long)allocs,
           alloc::hooks_active() ? "true" : "false", s.net().program().arena_bytes(),
-          s.net().program().naive_bytes(), compile_s, nthreads, precision.c_str(), frames, steps);
+          s.net().program().naive_bytes(), compile_s, nthreads, precision.c_str(), matmul.c_str(),
+          frames, steps);
     } else {
       std::printf("model            %s (%s, %s)\n", src.c_str(), m->config().arch.c_str(),
                   m->config().mixer.c_str());

@@ -17,7 +17,8 @@ namespace tmo::cli {
 namespace {
 
 struct GenArgs {
-  std::string model, noise, cond, out, joints, html, precision = "fp32", dot, motion;
+  std::string model, noise, cond, out, joints, html, precision = "fp32", dot, motion,
+                                                     matmul = "native";
   std::vector<std::string> texts;
   int frames = 0, steps = 50, threads = 0;
   uint64_t seed = 0;
@@ -38,6 +39,9 @@ void add_common(CLI::App* sub, GenArgs& a) {
   sub->add_option("--joints", a.joints, "also write joint positions (B, 2, T, 22, 3) .npy");
   sub->add_option("--html", a.html, "also write a self-contained 3-D viewer of the first pair");
   sub->add_flag("--profile", a.profile, "print where the time went (per op kind)");
+  sub->add_option("--matmul", a.matmul,
+                  "matrix products: native (the engine's kernels) or onednn (for comparison)")
+      ->capture_default_str();
   sub->add_option("--dot", a.dot, "write the compiled denoiser graph as Graphviz DOT");
 }
 
@@ -89,7 +93,7 @@ void run_sampler(const GenArgs& a, std::shared_ptr<const ModelFile> m,
                  const std::vector<float>& cond, std::vector<float>& x, int64_t B, int64_t T,
                  const float* gt, const std::string& title) {
   const double cfg = a.cfg < 0 ? m->config().default_cfg : a.cfg;
-  auto opt = compile_options(a.precision, a.profile);
+  auto opt = compile_options(a.precision, a.profile, a.matmul);
   diff::Sampler s(m, B, T, a.steps, cfg != 1.0, opt);
   if (!a.dot.empty()) {
     std::string d = s.net().program().dot();

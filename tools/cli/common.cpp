@@ -46,9 +46,14 @@ void set_threads(int n) {
   if (n > 0) omp_set_num_threads(n);
 }
 
-g::CompileOptions compile_options(const std::string& precision, bool profile) {
+g::CompileOptions compile_options(const std::string& precision, bool profile,
+                                  const std::string& matmul) {
   g::CompileOptions o;
   o.profile = profile;
+  if (matmul == "onednn")
+    o.onednn_matmul = true;
+  else if (matmul != "native")
+    throw Error("--matmul must be native or onednn, not '" + matmul + "'");
   if (precision == "fp32" || precision == "f32")
     o.wtype = k::WType::f32;
   else if (precision == "bf16")

@@ -21,7 +21,9 @@ std::shared_ptr<const ModelFile> load_preset(const std::string& preset, uint64_t
 // Sets OpenMP's thread count (0: leave the default). Rejects negative counts.
 void set_threads(int n);
 // "fp32" | "bf16" -> compile options.
-g::CompileOptions compile_options(const std::string& precision, bool profile);
+// matmul: "native" (the engine's kernels) | "onednn" (oneDNN's primitive, for comparison).
+g::CompileOptions compile_options(const std::string& precision, bool profile,
+                                  const std::string& matmul = "native");
 
 // Reads a float32 .npy and checks its shape: -1 in `want` matches any size. `what` names the
 // option in errors ("--noise").
