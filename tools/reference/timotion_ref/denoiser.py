@@ -49,7 +49,20 @@ class TIMotionBlock(nn.Module):
             self.linear = nn.Linear(2 * C, C)
             self.conv = ConvStack(C, lpa_first_norms)
 
-    def mix(self, X, emb, kpm):
+    def mix(self, X, emb, kpm, taps=None):
+        if self.mixer_kind == "rwkv":
+            self.att.taps = taps
+        if self.mixer_kind == "mamba":
+            self.mixer.taps = taps
+        try:
+            return self._mix(X, emb, kpm)
+        finally:
+            if self.mixer_kind == "rwkv":
+                self.att.taps = None
+            if self.mixer_kind == "mamba":
+                self.mixer.taps = None
+
+    def _mix(self, X, emb, kpm):
         if self.mixer_kind == "transformer":
             return self.sa_block(X, emb, kpm)
         if self.mixer_kind == "rwkv":
@@ -67,7 +80,7 @@ class TIMotionBlock(nn.Module):
         kpm = None
         if mask is not None:  # rows >= 2*valid_length masked
             kpm = ~(mask > 0.5).repeat_interleave(2, dim=1)
-        h1 = X + self.mix(X, emb, kpm)
+        h1 = X + self.mix(X, emb, kpm, taps)
         if taps is not None:
             taps["X"], taps["h1"] = X, h1
         if self.lpa:

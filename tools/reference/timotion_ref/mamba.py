@@ -29,6 +29,7 @@ class MambaMixer(nn.Module):
         di = 2 * D
         R = math.ceil(D / 16)
         self.d_inner, self.dt_rank, self.bidirectional = di, R, bidirectional
+        self.taps = None  # a dict to receive the intermediates (dump.py), or None
         self.in_proj = nn.Linear(D, 2 * di, bias=False)
         self.out_proj = nn.Linear(di, D, bias=False)
         for sfx in ["", "_b"] if bidirectional else [""]:
@@ -48,13 +49,22 @@ class MambaMixer(nn.Module):
         delta = F.softplus(getattr(self, "dt_proj" + sfx)(dt))
         A = -torch.exp(getattr(self, "A_b_log" if sfx else "A_log"))
         y = selective_scan(u, delta, A, Bm, Cm, getattr(self, "D" + sfx))
+        if self.taps is not None:  # in the branch's own (for _b: reversed) order
+            self.taps.update({f"mamba{sfx}_conv": u, f"mamba{sfx}_delta": delta, f"mamba{sfx}_B": Bm,
+                              f"mamba{sfx}_C": Cm, f"mamba{sfx}_scan": y})
         return y * F.silu(z)
 
     def forward(self, x):  # x (B, N, D)
         u, z = self.in_proj(x).chunk(2, dim=-1)
+        if self.taps is not None:
+            self.taps.update(mamba_u=u, mamba_z=z)
         y = self.branch(u, z, "")
+        if self.taps is not None:
+            self.taps["mamba_y_f"] = y
         if self.bidirectional:
             # backward branch: the whole [u, z] reversed in n, `_b` weights, reversed back; (y_f + y_b)/2
             yb = self.branch(u.flip(1), z.flip(1), "_b").flip(1)
+            if self.taps is not None:
+                self.taps["mamba_y_b"] = yb
             y = (y + yb) / 2
         return self.out_proj(y)

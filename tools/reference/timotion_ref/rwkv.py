@@ -59,6 +59,7 @@ class TimeMix(nn.Module):
         self.output = nn.Linear(D, D, bias=False)
         self.ln_x = nn.GroupNorm(H, D, eps=1e-5)
         self.H, self.shift, self.bidirectional = H, shift, bidirectional
+        self.taps = None  # a dict to receive the intermediates (dump.py), or None
 
     def forward(self, x):
         B, N, D = x.shape
@@ -83,6 +84,8 @@ class TimeMix(nn.Module):
 
         y = wkv(heads(r), heads(k), heads(v), heads(e), self.time_faaaa, self.bidirectional)
         y = y.transpose(1, 2).reshape(B * N, D)
+        if self.taps is not None:
+            self.taps.update(rwkv_xx=xx, rwkv_r=r, rwkv_k=k, rwkv_v=v, rwkv_g=g, rwkv_w=w, rwkv_wkv=y.view(B, N, D))
         # GroupNorm(H groups) of each token's D channels (each head's 64 normalized alone), affine ln_x
         y = self.ln_x(y).view(B, N, D)
         return self.output(y * g)
