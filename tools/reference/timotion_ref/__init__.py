@@ -1,4 +1,5 @@
 """This project's PyTorch reference of TIMotion / InterGen (written from spec/official-models.md
 and spec/mixers.md). See tools/reference/check_golden.py for its check against the goldens."""
 from .diffusion import Schedule, cfg_net, ddim_sample, ddim_timesteps, inbetween_sample  # noqa: F401
-from .model import Model, build, config_from_state_dict, load, read_state_dict  # noqa: F401
+from .model import Model, build, config_from_state_dict, load, read_state_dict, save_lightning  # noqa: F401
+from .randinit import denoiser_parameters, randomize  # noqa: F401

@@ -90,3 +90,20 @@ def load(ckpt_path, heads=None, shift=1, direction="bi"):
     model = build(config_from_state_dict(sd, heads, shift, direction))
     model.load_state_dict(sd, strict=True)
     return model
+
+
+def save_lightning(model, path):
+    """Official layout: torch.save({"state_dict": {"model." + name: tensor}}); gzip when path ends
+    in .gz. Key order as in the official files (positional_embedding, decoder.net.*, then the text
+    tower); every tensor its own contiguous copy (no shared storage)."""
+    sd = model.state_dict()
+    first = ["positional_embedding"] + [k for k in sd if k.startswith("decoder.")]
+    order = first + [k for k in sd if k not in first]
+    out = {"state_dict": {"model." + k: sd[k].detach().clone().contiguous() for k in order}}
+    if str(path).endswith(".gz"):
+        buf = io.BytesIO()
+        torch.save(out, buf)
+        with gzip.open(path, "wb", compresslevel=6) as f:
+            f.write(buf.getvalue())
+    else:
+        torch.save(out, path)

@@ -1,0 +1,143 @@
+#!/usr/bin/env python3
+"""Times one full sample of this project's PyTorch reference at the released sizes (random seeded
+weights, T 210, ddim50, CFG 3.5, 2 threads) and, when the C++ half is available, of
+`timotion generate` with the same weights, noise and cond; prints both times, the ratio and the
+largest difference.
+
+usage: /usr/bin/python3 perf/compare_pytorch.py --model transformer|intergen|rwkv|mamba
+       [--frames 210] [--steps 50] [--cfg 3.5] [--threads 2] [--seed 0] [--batch 1]
+       [--work DIR] [--timotion build/bin/timotion] [--no-cpp]
+
+The C++ half: writes an official-layout Lightning checkpoint (work/model.ckpt), converts it with
+tools/convert_checkpoint.py if present, saves noise.npy / cond.npy and runs
+  timotion generate --model M.safetensors --noise noise.npy --cond cond.npy --raw --out y.npy
+with OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE removed from its environment (env -u)."""
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "tools", "reference"))
+import timotion_ref as ref  # noqa: E402
+
+OPENBLAS_VARS = ["OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE"]
+# The released / preset sizes (official-models.md, mixers.md "Presets").
+PRESETS = {
+    "transformer": dict(arch="timotion", mixer="transformer", latent=512, layers=5, heads=16, ff=2048, lpa=True),
+    "intergen": dict(arch="intergen", mixer="transformer", latent=1024, layers=8, heads=8, ff=2048, lpa=False),
+    "rwkv": dict(arch="timotion", mixer="rwkv", latent=512, layers=8, heads=16, ff=2048, lpa=True),
+    "mamba": dict(arch="timotion", mixer="mamba", latent=512, layers=6, heads=1, ff=2048, lpa=True),
+}
+
+
+def build_model(name, seed, clip_layers):
+    p = PRESETS[name]
+    cfg = dict(arch=p["arch"], mixer=p["mixer"], latent=p["latent"], heads=p["heads"], ff=p["ff"],
+               layers=p["layers"], clip_layers=clip_layers, shift=1, direction="bi",
+               lpa_first_norms=[[i > 0] for i in range(p["layers"])] if p["lpa"] else None)
+    model = ref.build(cfg)
+    ref.randomize(model, seed, used_ids=[49406, 49407])
+    return model
+
+
+def shared_file(*parts):
+    shared = os.environ.get("TIMOTION_SHARED") or os.path.join(ROOT, "..", "shared")
+    return os.path.join(shared, *parts)
+
+
+def run_cpp(a, model, noise, cond, work):
+    """Returns (seconds, y) or None with a reason printed."""
+    exe = a.timotion or os.path.join(ROOT, "build", "bin", "timotion")
+    conv = os.path.join(ROOT, "tools", "convert_checkpoint.py")
+    if not os.path.exists(exe) or not os.path.exists(conv):
+        print(f"C++ half skipped: {'no ' + exe if not os.path.exists(exe) else 'no ' + conv}")
+        return None
+    ckpt, msf = os.path.join(work, "model.ckpt"), os.path.join(work, "model.safetensors")
+    ref.save_lightning(model, ckpt)
+    np.save(os.path.join(work, "noise.npy"), noise.numpy())
+    np.save(os.path.join(work, "cond.npy"), cond.numpy())
+    cmd = [sys.executable, conv, "--ckpt", ckpt, "--vocab", shared_file("data", "clip", "bpe_simple_vocab_16e6.txt.gz"),
+           "--mean", shared_file("data", "interhuman", "global_mean.npy"),
+           "--std", shared_file("data", "interhuman", "global_std.npy"), "--out", msf]
+    helptext = subprocess.run([sys.executable, conv, "--help"], capture_output=True, text=True).stdout
+    if "--heads" in helptext and model.cfg["mixer"] == "transformer":
+        cmd += ["--heads", str(model.cfg["heads"])]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        print(f"C++ half skipped: converter failed: {r.stderr.strip().splitlines()[-1:]}")
+        return None
+    y = os.path.join(work, "y.npy")
+    unset = sum((["-u", v] for v in OPENBLAS_VARS), [])
+    gen = ["env", *unset, exe, "generate", "--model", msf, "--noise", os.path.join(work, "noise.npy"),
+           "--cond", os.path.join(work, "cond.npy"), "--raw", "--out", y, "--steps", str(a.steps),
+           "--cfg", str(a.cfg), "--threads", str(a.threads)]
+    t0 = time.time()
+    r = subprocess.run(gen, capture_output=True, text=True)
+    sec = time.time() - t0
+    if r.returncode != 0:
+        print(f"C++ half failed ({r.returncode}): {r.stderr.strip()}")
+        return None
+    return sec, np.load(y)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", choices=sorted(PRESETS), default="transformer")
+    ap.add_argument("--frames", type=int, default=210)
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--cfg", type=float, default=3.5)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--clip-layers", type=int, default=1, help="text tower size in the written ckpt (unused by the timing)")
+    ap.add_argument("--work", help="folder for the ckpt / model / arrays (default: a temporary one)")
+    ap.add_argument("--timotion", help="the C++ executable (default build/bin/timotion)")
+    ap.add_argument("--no-cpp", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    model = build_model(a.model, a.seed, a.clip_layers)
+    net = model.decoder.net
+    g = torch.Generator().manual_seed(a.seed + 1)
+    noise = torch.randn(a.batch, a.frames, 524, generator=g)
+    cond = torch.randn(a.batch, 768, generator=g)
+    t0, c0 = time.time(), time.process_time()
+    y_ref = ref.ddim_sample(net, noise, cond, K=a.steps, cfg=a.cfg)
+    sec_ref, cpu_ref = time.time() - t0, time.process_time() - c0
+    res = dict(model=a.model, frames=a.frames, steps=a.steps, threads=a.threads, batch=a.batch,
+               params_denoiser=ref.denoiser_parameters(model), seconds_pytorch=sec_ref, cpu_seconds_pytorch=cpu_ref,
+               load_average=os.getloadavg()[0],
+               openblas_env={v: os.environ.get(v) for v in OPENBLAS_VARS})
+    print(f"pytorch  {a.model}: {sec_ref:.2f} s per sample, {cpu_ref:.2f} s CPU ({res['params_denoiser'] / 1e6:.2f} M "
+          f"denoiser parameters, T {a.frames}, ddim{a.steps}, {a.threads} threads, load average "
+          f"{res['load_average']:.1f})")
+    if not a.no_cpp:
+        work = a.work or tempfile.mkdtemp(prefix="compare_pytorch_")
+        os.makedirs(work, exist_ok=True)
+        try:
+            out = run_cpp(a, model, noise, cond, work)
+        finally:
+            if not a.work:
+                shutil.rmtree(work, ignore_errors=True)
+        if out:
+            sec_cpp, y = out
+            diff = float(np.abs(y - y_ref.numpy()).max())
+            rel = diff / float(np.abs(y_ref.numpy()).max())
+            res.update(seconds_cpp=sec_cpp, ratio=sec_ref / sec_cpp, max_abs_diff=diff, max_rel_diff=rel)
+            print(f"timotion {a.model}: {sec_cpp:.2f} s per sample (incl. process start and model load)")
+            print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x; max |diff| {diff:.3e} (relative {rel:.3e})")
+    if a.json:
+        print(json.dumps(res))
+
+
+if __name__ == "__main__":
+    main()
