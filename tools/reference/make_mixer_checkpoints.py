@@ -9,6 +9,7 @@ is left as it is (use --force to rebuild).
 usage: /usr/bin/python3 tools/reference/make_mixer_checkpoints.py --out DIR [--vocab bpe.txt.gz]
        [--only NAME ...] [--force]"""
 import argparse
+import fcntl
 import hashlib
 import json
 import os
@@ -80,8 +81,9 @@ def make(name, spec, tok, out_root, ghash):
     meta.update(prompts=PROMPTS, params_denoiser=ref.denoiser_parameters(model),
                 timestep_map=ref.Schedule(50).timestep_map, generator=ghash,
                 made_by="tools/reference/make_mixer_checkpoints.py")
-    with open(os.path.join(d, "meta.json"), "w") as f:  # last: its presence marks the folder complete
+    with open(os.path.join(d, "meta.json.part"), "w") as f:
         json.dump(meta, f, indent=1)
+    os.replace(os.path.join(d, "meta.json.part"), os.path.join(d, "meta.json"))  # last: marks it complete
     return os.path.getsize(ckpt)
 
 
@@ -98,14 +100,20 @@ def main():
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     tok = Tokenizer(a.vocab)
     ghash = generator_hash()
+    os.makedirs(a.out, exist_ok=True)
     for name in a.only or VARIANTS:
-        mp = os.path.join(a.out, name, "meta.json")
-        if not a.force and os.path.exists(mp) and json.load(open(mp)).get("generator") == ghash:
-            print(f"{name}: up to date")
-            continue
-        t0 = time.time()
-        size = make(name, VARIANTS[name], tok, a.out, ghash)
-        print(f"{name}: {size / 1e6:.1f} MB ckpt.gz, {time.time() - t0:.1f}s")
+        # one generator per folder at a time (ctest runs tests in parallel)
+        with open(os.path.join(a.out, f".{name}.lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            mp = os.path.join(a.out, name, "meta.json")
+            if not a.force and os.path.exists(mp) and json.load(open(mp)).get("generator") == ghash:
+                print(f"{name}: up to date")
+                continue
+            if os.path.exists(mp):
+                os.remove(mp)
+            t0 = time.time()
+            size = make(name, VARIANTS[name], tok, a.out, ghash)
+            print(f"{name}: {size / 1e6:.1f} MB ckpt.gz, {time.time() - t0:.1f}s")
     return 0
 
 
