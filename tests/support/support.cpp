@@ -85,6 +85,9 @@ std::string temp_dir() {
   std::lock_guard<std::mutex> lock(mu);
   static bool registered = false;
   if (!registered) {
+    // Construct the list before registering its user: atexit handlers and static destructors
+    // run in reverse order, so the list must outlive cleanup_temps.
+    temp_dirs();
     std::atexit(cleanup_temps);
     registered = true;
   }
