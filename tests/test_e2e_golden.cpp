@@ -9,6 +9,7 @@
 
 #include "diffusion/sampler.h"
 #include "models/text_encoder.h"
+#include "support/mixer_data.h"
 #include "support/support.h"
 
 using namespace tmo;
@@ -28,7 +29,7 @@ struct Golden {
 Golden load(const std::string& name, const std::string& dir, const std::string& dtype = "f32") {
   Golden g;
   g.dir = dir;
-  std::string path = test::converted_golden(name, dtype);
+  std::string path = test::convert_folder(dir, name, dtype);
   if (path.empty()) return g;
   g.model = ModelFile::open(path);
   std::ifstream f(dir + "/meta.json");
@@ -149,6 +150,35 @@ TEST_P(GoldenTest, DenoiseBf16WithinBound) {
 INSTANTIATE_TEST_SUITE_P(All, GoldenTest,
                          ::testing::Values("timotion-lpa", "intergen", "rwkv", "mamba"),
                          [](const auto& info) {
+                           std::string s = info.param;
+                           for (char& c : s)
+                             if (c == '-') c = '_';
+                           return s;
+                         });
+
+// What ../shared/golden does not cover (causal variants, shift 2, no LPA), recorded from this
+// project's PyTorch reference (tools/reference/, itself checked against the goldens): the
+// network call with CFG and the full sample.
+class MixerReferenceTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(MixerReferenceTest, DenoiseCfgAndSample) {
+  TMO_REQUIRE_MIXER_GOLDEN(dir, GetParam());
+  Golden g = load("ref-" + GetParam(), dir);
+  ASSERT_TRUE(g.model);
+  TextEncoder enc(g.model, g.B);
+  EXPECT_LT(test::rel_err(enc.encode_ids(g.tokens.i32, g.B), g.cond.f32), kTol);
+  EXPECT_LT(test::rel_err(denoise(g, false), g.den_cond.f32), kTol);
+  EXPECT_LT(test::rel_err(denoise(g, true), g.den_cfg.f32), kTol);
+  diff::Sampler s(g.model, g.B, g.T, 50, true);
+  diff::SampleOptions o;
+  o.cfg = g.meta["cfg"].get<double>();
+  std::vector<float> out(g.noise.f32.size());
+  ASSERT_TRUE(s.sample(g.cond.f32.data(), g.noise.f32.data(), out.data(), o));
+  EXPECT_LT(test::rel_err(out, g.sample.f32), kTol);
+}
+
+INSTANTIATE_TEST_SUITE_P(Reference, MixerReferenceTest,
+                         ::testing::ValuesIn(test::mixer_golden_names()), [](const auto& info) {
                            std::string s = info.param;
                            for (char& c : s)
                              if (c == '-') c = '_';

@@ -106,6 +106,11 @@ std::string temp_dir() {
 std::string converted_golden(const std::string& name, const std::string& dtype) {
   std::string g = golden_dir(name);
   if (g.empty()) return "";
+  return convert_folder(g, name, dtype);
+}
+
+std::string convert_folder(const std::string& g, const std::string& name,
+                           const std::string& dtype) {
   std::string cache = bin_dir() + "/../golden-cache";
   fs::create_directories(cache);
   std::string out = cache + "/" + name + "-" + dtype + ".safetensors";

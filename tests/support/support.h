@@ -23,6 +23,9 @@ std::string golden_dir(const std::string& name);
 // The golden checkpoint of `name` converted with tools/convert_checkpoint.py (float32 unless
 // dtype says otherwise), cached under the build tree. Fails the test if conversion fails.
 std::string converted_golden(const std::string& name, const std::string& dtype = "f32");
+// The same for any folder in the golden layout (a *.ckpt.gz and meta.json); cached as `name`.
+std::string convert_folder(const std::string& dir, const std::string& name,
+                           const std::string& dtype = "f32");
 
 // True when /usr/bin/python3 can import torch (the converter needs it); cached.
 bool python_torch_available();
