@@ -24,16 +24,20 @@ void add_bench(CLI::App& app) {
   static std::string model, preset, precision = "fp32";
   static int frames = 210, steps = 50, threads = 0;
   static bool json = false, profile = false;
-  auto* om = sub->add_option("--model", model, "model file");
+  auto* om = sub->add_option("--model", model, "model file (.safetensors)");
   auto* op =
       sub->add_option("--preset", preset,
                       "a synthetic preset instead (transformer, rwkv, mamba, intergen, tiny-*)");
   om->excludes(op);
-  sub->add_option("--frames", frames, "frames")->capture_default_str();
-  sub->add_option("--steps", steps, "DDIM steps")->capture_default_str();
-  sub->add_option("--threads", threads, "threads (default: all cores)");
-  sub->add_option("--precision", precision, "fp32 | bf16")->capture_default_str();
-  sub->add_flag("--json", json, "one JSON object on stdout");
+  sub->add_option("--frames", frames, "frames per motion, 1 to 1000")->capture_default_str();
+  sub->add_option("--steps", steps, "DDIM steps K (the official ddimK schedule)")
+      ->capture_default_str();
+  sub->add_option("--threads", threads, "worker threads, 1 or more (default, 0: all cores)");
+  sub->add_option("--precision", precision,
+                  "fp32 | bf16: precision of the weights in matrix products")
+      ->capture_default_str();
+  sub->add_flag("--json", json,
+                "print one JSON object on stdout (seconds_per_sample, seconds_per_call, ...)");
   sub->add_flag("--profile", profile, "per-op time table of the sampling run (stderr)");
   sub->callback([] {
     set_threads(threads);

@@ -14,14 +14,22 @@ void add_denoise(CLI::App& app) {
   static std::string model, xs, ts, cs, out, precision = "fp32";
   static double cfg = -1;
   static int threads = 0;
-  sub->add_option("--model", model, "model file; default: the embedded synthetic one");
-  sub->add_option("--x", xs, "noisy motion, (B, T, 524) float32 .npy")->required();
-  sub->add_option("--t", ts, "timesteps, (B) int32 .npy, original scale 0..999")->required();
-  sub->add_option("--cond", cs, "text conditions, (B, 768) float32 .npy")->required();
-  sub->add_option("--cfg", cfg, "CFG weight s: s*net(x,t,cond) + (1-s)*net(x,t,0)");
-  sub->add_option("--out", out, "output .npy (B, T, 524)")->required();
-  sub->add_option("--threads", threads, "threads (default: all cores)");
-  sub->add_option("--precision", precision, "fp32 | bf16 matrix products")->capture_default_str();
+  sub->add_option("--model", model,
+                  "model file (.safetensors); default: the embedded synthetic 'transformer' model");
+  sub->add_option("--x", xs,
+                  "noisy normalized motion x_t, (B, T, 524) float32 .npy (T: 1 to 1000 frames)")
+      ->required();
+  sub->add_option("--t", ts, "timesteps, (B) int32 .npy, on the training scale 0..999")->required();
+  sub->add_option("--cond", cs, "text conditions, (B, 768) float32 .npy (from encode)")->required();
+  sub->add_option(
+      "--cfg", cfg,
+      "CFG weight s: write s*net(x,t,cond) + (1-s)*net(x,t,0) (default: the plain conditional x0)");
+  sub->add_option("--out", out, "output .npy: the x0 prediction, (B, T, 524) float32, normalized")
+      ->required();
+  sub->add_option("--threads", threads, "worker threads, 1 or more (default, 0: all cores)");
+  sub->add_option("--precision", precision,
+                  "fp32 | bf16: precision of the weights in matrix products")
+      ->capture_default_str();
   sub->callback([] {
     set_threads(threads);
     check_writable(out, "--out");

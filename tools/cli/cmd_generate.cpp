@@ -19,31 +19,52 @@ namespace {
 struct GenArgs {
   std::string model, noise, cond, out, joints, html, precision = "fp32", dot, motion;
   std::vector<std::string> texts;
-  int frames = 0, steps = 50, threads = 0;
+  int frames = 210, steps = 50, threads = 0;
   uint64_t seed = 0;
   double cfg = -1, eta = 0, ratio = 0.1;
   bool raw = false, profile = false;
+  CLI::Option* cfg_opt = nullptr;     // given: a.cfg is the user's, else the model's default
+  CLI::Option* frames_opt = nullptr;  // given: a.frames is the user's (generate only)
 };
 
 void add_common(CLI::App* sub, GenArgs& a) {
-  sub->add_option("--model", a.model, "model file; default: the embedded synthetic one");
-  sub->add_option("--steps", a.steps, "DDIM steps (the official \"ddimK\" schedule)")
+  sub->add_option("--model", a.model,
+                  "model file (.safetensors from convert_checkpoint.py or make-model); default: "
+                  "the embedded synthetic 'transformer' model (random weights)");
+  sub->add_option("--steps", a.steps,
+                  "DDIM steps K of the official \"ddimK\" schedule over 1000 training steps "
+                  "(e.g. 10, 25, 50, 100, 250, 500, 1000)")
       ->capture_default_str();
-  sub->add_option("--cfg", a.cfg, "classifier-free guidance weight (default: the model's, 3.5)");
-  sub->add_option("--eta", a.eta, "DDIM eta (0: deterministic)")->capture_default_str();
-  sub->add_option("--seed", a.seed, "seed of the noise generator")->capture_default_str();
-  sub->add_option("--threads", a.threads, "threads (default: all cores)");
-  sub->add_option("--precision", a.precision, "fp32 | bf16 matrix products")->capture_default_str();
-  sub->add_option("--out", a.out, "output .npy")->required();
-  sub->add_option("--joints", a.joints, "also write joint positions (B, 2, T, 22, 3) .npy");
-  sub->add_option("--html", a.html, "also write a self-contained 3-D viewer of the first pair");
+  a.cfg_opt = sub->add_option("--cfg", a.cfg,
+                              "classifier-free guidance weight s >= 0: x0 = s*net(x,t,cond) + "
+                              "(1-s)*net(x,t,empty); 1 turns CFG off (default: the model's, 3.5)");
+  sub->add_option("--eta", a.eta, "DDIM eta >= 0 (0: deterministic; 1: DDPM-like noise)")
+      ->capture_default_str();
+  sub->add_option("--seed", a.seed,
+                  "seed of the initial noise and of the eta noise (same seed, same threads: "
+                  "identical output)")
+      ->capture_default_str();
+  sub->add_option("--threads", a.threads, "worker threads, 1 or more (default, 0: all cores)");
+  sub->add_option("--precision", a.precision,
+                  "fp32 | bf16: precision of the weights in matrix products (bf16 needs "
+                  "AVX-512 BF16 to be fast)")
+      ->capture_default_str();
+  sub->add_option("--out", a.out,
+                  "output .npy: denormalized motion (B, T, 2, 262) float32; with --raw the "
+                  "normalized sample (B, T, 524)")
+      ->required();
+  sub->add_option("--joints", a.joints,
+                  "also write joint positions (B, 2, T, 22, 3) float32 .npy, in metres");
+  sub->add_option("--html", a.html,
+                  "also write a self-contained HTML page that plays the first pair in 3-D");
   sub->add_flag("--profile", a.profile, "print where the time went (per op kind)");
-  sub->add_option("--dot", a.dot, "write the compiled denoiser graph as Graphviz DOT");
+  sub->add_option("--dot", a.dot, "also write the compiled denoiser graph as Graphviz DOT");
 }
 
 void check_common(const GenArgs& a) {
-  if (a.cfg < 0 && a.cfg != -1) throw Error("--cfg must be 0 or more");
-  if (a.eta < 0) throw Error("--eta must be 0 or more");
+  if (a.cfg_opt->count() && !(a.cfg >= 0))
+    throw Error("--cfg must be 0 or more, not " + std::to_string(a.cfg));
+  if (!(a.eta >= 0)) throw Error("--eta must be 0 or more, not " + std::to_string(a.eta));
   diff::ddim_timesteps(a.steps);  // rejects a count the official rule cannot make
   check_writable(a.out, "--out");
   check_writable(a.joints, "--joints");
@@ -88,7 +109,7 @@ double now() {
 void run_sampler(const GenArgs& a, std::shared_ptr<const ModelFile> m,
                  const std::vector<float>& cond, std::vector<float>& x, int64_t B, int64_t T,
                  const float* gt, const std::string& title) {
-  const double cfg = a.cfg < 0 ? m->config().default_cfg : a.cfg;
+  const double cfg = a.cfg_opt->count() ? a.cfg : m->config().default_cfg;
   auto opt = compile_options(a.precision, a.profile);
   diff::Sampler s(m, B, T, a.steps, cfg != 1.0, opt);
   if (!a.dot.empty()) {
@@ -119,16 +140,20 @@ void add_generate(CLI::App& app) {
   auto* sub = app.add_subcommand("generate", "text -> two-person motion (DDIM + CFG)");
   static GenArgs a;
   add_common(sub, a);
-  sub->add_option("--text", a.texts, "a prompt (repeat for a batch)");
-  sub->add_option("--frames", a.frames, "frames per motion, 1 to 1000 (default 210; 30 fps)");
-  sub->add_option("--noise", a.noise, "initial noise (B, T, 524) .npy: sets B and T");
-  sub->add_option("--cond", a.cond, "text conditions (B, 768) .npy instead of --text");
+  sub->add_option("--text", a.texts, "a prompt, UTF-8 (repeat for a batch of B prompts)");
+  a.frames_opt = sub->add_option(
+      "--frames", a.frames, "frames per motion, 1 to 1000 at 30 fps (default: the model's, 210)");
+  sub->add_option("--noise", a.noise,
+                  "initial noise x_T, (B, T, 524) float32 .npy: sets T; B must match the prompts");
+  sub->add_option("--cond", a.cond,
+                  "text conditions (B, 768) float32 .npy (from encode) instead of --text");
   sub->add_flag("--raw", a.raw,
                 "write the normalized (B, T, 524) sample as the sampler returns it");
   sub->callback([] {
     set_threads(a.threads);
     check_common(a);
-    if (a.frames != 0 && (a.frames < 1 || a.frames > 1000))
+    const bool frames_set = a.frames_opt->count() > 0;
+    if (frames_set && (a.frames < 1 || a.frames > 1000))
       throw Error("--frames must be 1 to 1000, not " + std::to_string(a.frames));
     if (a.texts.empty() && a.cond.empty()) throw Error("give --text (one or more) or --cond");
     if (!a.texts.empty() && !a.cond.empty()) throw Error("give --text or --cond, not both");
@@ -143,7 +168,7 @@ void add_generate(CLI::App& app) {
       B = ca.shape[0];
       cond = std::move(ca.f32);
     }
-    int64_t T = a.frames ? a.frames : c.default_frames;
+    int64_t T = frames_set ? a.frames : c.default_frames;
     std::vector<float> x;
     if (!a.noise.empty()) {
       NpyArray na = read_f32(a.noise, {-1, -1, F}, "--noise");
@@ -151,7 +176,7 @@ void add_generate(CLI::App& app) {
       if (na.shape[0] != B)
         throw Error("--noise " + a.noise + " has " + std::to_string(na.shape[0]) +
                     " motions but there are " + std::to_string(B) + " prompts");
-      if (a.frames && na.shape[1] != a.frames)
+      if (frames_set && na.shape[1] != a.frames)
         throw Error("--noise has " + std::to_string(na.shape[1]) + " frames, --frames says " +
                     std::to_string(a.frames));
       T = na.shape[1];
@@ -177,10 +202,14 @@ void add_inbetween(CLI::App& app) {
       "motion in-betweening (paper, Algorithm 1): keep both ends of a motion, fill the middle");
   static GenArgs a;
   add_common(sub, a);
-  sub->add_option("--text", a.texts, "the prompt")->required();
-  sub->add_option("--motion", a.motion, "ground-truth motion (T, 2, 262) .npy, denormalized")
+  sub->add_option("--text", a.texts, "the prompt, UTF-8 (exactly one)")->required();
+  sub->add_option("--motion", a.motion,
+                  "ground-truth motion (T, 2, 262) float32 .npy, denormalized (as generate "
+                  "writes it, without the batch axis); T is 1 to 1000")
       ->required();
-  sub->add_option("--ratio", a.ratio, "fraction of frames fixed at each end")
+  sub->add_option("--ratio", a.ratio,
+                  "fraction alpha in [0, 0.5) of frames kept from --motion at each end: frames "
+                  "[0, alpha*T) and [T - alpha*T, T)")
       ->capture_default_str();
   sub->add_flag("--raw", a.raw, "write the normalized (1, T, 524) sample");
   sub->callback([] {

@@ -5,6 +5,7 @@
 
 #include "models/model_file.h"
 #include "tools/cli/commands.h"
+#include "tools/cli/common.h"
 
 namespace tmo::cli {
 
@@ -15,10 +16,14 @@ void add_inspect(CLI::App& app) {
     bool json = false;
   };
   auto o = std::make_shared<Opts>();
-  sub->add_option("model", o->model, "model file (.safetensors)")->required();
-  sub->add_flag("--json", o->json, "one JSON object");
+  sub->add_option("model", o->model,
+                  "model file (.safetensors, from convert_checkpoint.py or make-model)")
+      ->required();
+  sub->add_flag(
+      "--json", o->json,
+      "print one JSON object (keys: arch, mixer, latent_dim, num_layers, ...) instead of a table");
   sub->callback([o] {
-    auto m = ModelFile::open(o->model);
+    auto m = open_model(o->model);
     std::string note = synthetic_notice(*m);
     if (!note.empty()) std::fprintf(stderr, "%s\n", note.c_str());
     const ModelConfig& c = m->config();

@@ -18,12 +18,15 @@ void add_make_model(CLI::App& app) {
   std::string presets;
   for (const auto& p : preset_names()) presets += (presets.empty() ? "" : ", ") + p;
   sub->add_option("--preset", o->preset, "one of: " + presets)->required();
-  sub->add_option("--seed", o->seed, "seed of the weights (default 0)");
-  sub->add_option("--out", o->out, "output model file")->required();
+  sub->add_option("--seed", o->seed,
+                  "seed of the random weights (default 0; same seed, same file)");
+  sub->add_option("--out", o->out, "output model file (.safetensors)")->required();
   sub->add_option("--vocab", o->syn.vocab_gz,
                   "bpe_simple_vocab_16e6.txt.gz: the CLIP vocabulary (default: byte-level)");
-  sub->add_option("--mean", o->syn.mean_npy, "normalization mean, 262 floats (default 0)");
-  sub->add_option("--std", o->syn.std_npy, "normalization std, 262 floats (default 1)");
+  sub->add_option("--mean", o->syn.mean_npy,
+                  "normalization mean, (262) float32 .npy (default: all 0)");
+  sub->add_option("--std", o->syn.std_npy,
+                  "normalization std, (262) float32 .npy (default: all 1)");
   sub->callback([o] {
     write_synthetic(o->out, o->preset, o->seed, o->syn);
     auto m = ModelFile::open(o->out);

@@ -12,8 +12,10 @@ void add_tokenize(CLI::App& app) {
   auto* sub = app.add_subcommand(
       "tokenize", "print the CLIP token ids of a text: SOT ... EOT, space-separated, no padding");
   static std::string model, text;
-  sub->add_option("--model", model, "model file (its vocabulary); default: the embedded one");
-  sub->add_option("--text", text, "the text")->required();
+  sub->add_option("--model", model,
+                  "model file (its CLIP vocabulary); default: the embedded synthetic model");
+  sub->add_option("--text", text, "the text, UTF-8 (truncated to the 77-token context)")
+      ->required();
   sub->callback([] {
     auto m = load_model(model);
     Tokenizer tok(m->merges());
@@ -29,10 +31,13 @@ void add_encode(CLI::App& app) {
   static std::string model, out;
   static std::vector<std::string> texts;
   static int threads = 0;
-  sub->add_option("--model", model, "model file; default: the embedded synthetic one");
-  sub->add_option("--text", texts, "a prompt (repeat for a batch)")->required();
-  sub->add_option("--out", out, "output .npy, (B, 768) float32")->required();
-  sub->add_option("--threads", threads, "threads (default: all cores)");
+  sub->add_option("--model", model,
+                  "model file (.safetensors); default: the embedded synthetic 'transformer' model");
+  sub->add_option("--text", texts, "a prompt, UTF-8 (repeat for a batch of B prompts)")->required();
+  sub->add_option("--out", out,
+                  "output .npy: the conditions, (B, 768) float32 (for generate/denoise --cond)")
+      ->required();
+  sub->add_option("--threads", threads, "worker threads, 1 or more (default, 0: all cores)");
   sub->callback([] {
     set_threads(threads);
     check_writable(out, "--out");

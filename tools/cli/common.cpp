@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <map>
 
@@ -28,6 +29,27 @@ std::shared_ptr<const ModelFile> load_preset(const std::string& preset, uint64_t
   return m;
 }
 
+std::shared_ptr<const ModelFile> open_model(const std::string& path) {
+  char magic[6] = {};
+  if (FILE* f = std::fopen(path.c_str(), "rb")) {
+    size_t got = std::fread(magic, 1, sizeof magic, f);
+    std::fclose(f);
+    if (got == 6 && std::memcmp(magic, "\x93NUMPY", 6) == 0)
+      throw Error(path + ": is a .npy array, not a model file (.safetensors)");
+  }
+  try {
+    return ModelFile::open(path);
+  } catch (const Error& e) {
+    // A readable file whose contents do not parse: say so first, then why.
+    const std::string msg = e.what(), head = path + ": ";
+    std::error_code ec;
+    if (!fs::is_regular_file(path, ec) || msg.rfind(head, 0) != 0 ||
+        msg.find("not a ") != std::string::npos || msg.find("cannot ") != std::string::npos)
+      throw;
+    throw Error(head + "not a timotion model file (" + msg.substr(head.size()) + ")");
+  }
+}
+
 std::shared_ptr<const ModelFile> load_model(const std::string& path) {
   if (path.empty()) {
     std::fprintf(stderr,
@@ -35,7 +57,7 @@ std::shared_ptr<const ModelFile> load_model(const std::string& path) {
                  "model made now (seed 0)\n");
     return load_preset("transformer", 0);
   }
-  auto m = ModelFile::open(path);
+  auto m = open_model(path);
   std::string note = synthetic_notice(*m);
   if (!note.empty()) std::fprintf(stderr, "%s\n", note.c_str());
   return m;

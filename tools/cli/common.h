@@ -16,6 +16,8 @@ namespace tmo::cli {
 // `transformer` preset made on the fly, seed 0). Prints the random-weights notice for
 // synthetic models to stderr.
 std::shared_ptr<const ModelFile> load_model(const std::string& path);
+// ModelFile::open with clearer errors for files that are not models (a .npy, random bytes).
+std::shared_ptr<const ModelFile> open_model(const std::string& path);
 std::shared_ptr<const ModelFile> load_preset(const std::string& preset, uint64_t seed);
 
 // Sets OpenMP's thread count (0: leave the default). Rejects negative counts.

@@ -129,7 +129,11 @@ function smooth(a){const r=4,w=[];let s=0;for(let i=-r;i<=r;i++){const v=Math.ex
 const SM=RAW.map(smooth);
 let cx=0,cz=0,lo=1e9,hi=-1e9;for(const a of RAW)for(let i=0;i<a.length;i+=3){cx+=a[i];cz+=a[i+2];lo=Math.min(lo,a[i+1]);hi=Math.max(hi,a[i+1]);}
 const n=RAW.length*T*J;cx/=n;cz/=n;
-let yaw=0.6,pitch=0.35,dist=6,frame=0,playing=true,last=0;
+// Fit the view: R is the farthest joint from the centre; at distance 3.3 R the whole motion
+// stays inside the window (people: R ~ 1-2 m, the usual 6 m; random weights: far larger).
+let R=0;for(const a of RAW)for(let i=0;i<a.length;i+=3)R=Math.max(R,Math.hypot(a[i]-cx,a[i+1]-(lo+hi)/2,a[i+2]-cz));
+const GS=Math.max(1,Math.round(R/3));
+let yaw=0.6,pitch=0.35,dist=Math.max(6,3.3*R),frame=0,playing=true,last=0;
 const cv=document.getElementById('c'),g=cv.getContext('2d'),sl=document.getElementById('t');
 sl.max=T-1;
 function resize(){cv.width=innerWidth;cv.height=innerHeight;}addEventListener('resize',resize);resize();
@@ -137,8 +141,8 @@ function proj(x,y,z){x-=cx;z-=cz;y-=(lo+hi)/2;const c=Math.cos(yaw),s=Math.sin(y
  let X=c*x-s*z,Z=s*x+c*z;const cp=Math.cos(pitch),sp=Math.sin(pitch);let Y=cp*y-sp*Z;Z=sp*y+cp*Z+dist;
  const f=Math.min(cv.width,cv.height)*0.9/Math.max(Z,0.1);return [cv.width/2+X*f,cv.height/2-Y*f];}
 function draw(){g.fillStyle='#15171c';g.fillRect(0,0,cv.width,cv.height);
- g.strokeStyle='#333';g.lineWidth=1;for(let i=-5;i<=5;i++){let a=proj(cx+i,lo,cz-5),b=proj(cx+i,lo,cz+5);
- g.beginPath();g.moveTo(...a);g.lineTo(...b);g.stroke();a=proj(cx-5,lo,cz+i);b=proj(cx+5,lo,cz+i);g.beginPath();g.moveTo(...a);g.lineTo(...b);g.stroke();}
+ g.strokeStyle='#333';g.lineWidth=1;for(let k=-5;k<=5;k++){const i=k*GS,e=5*GS;let a=proj(cx+i,lo,cz-e),b=proj(cx+i,lo,cz+e);
+ g.beginPath();g.moveTo(...a);g.lineTo(...b);g.stroke();a=proj(cx-e,lo,cz+i);b=proj(cx+e,lo,cz+i);g.beginPath();g.moveTo(...a);g.lineTo(...b);g.stroke();}
  const src=document.getElementById('sm').checked?SM:RAW;
  src.forEach((a,p)=>{g.strokeStyle=COLORS[p];g.lineWidth=4;g.lineCap='round';const o=frame*J*3;
   for(const ch of CHAINS){g.beginPath();ch.forEach((j,k)=>{const q=proj(a[o+3*j],a[o+3*j+1],a[o+3*j+2]);k?g.lineTo(...q):g.moveTo(...q);});g.stroke();}
@@ -149,7 +153,7 @@ document.getElementById('play').onclick=e=>{playing=!playing;e.target.textConten
 sl.oninput=()=>{frame=+sl.value;playing=false;document.getElementById('play').textContent='play';};
 let drag=null;cv.onmousedown=e=>drag=[e.clientX,e.clientY];onmouseup=()=>drag=null;
 onmousemove=e=>{if(!drag)return;yaw+=(e.clientX-drag[0])*0.01;pitch=Math.max(-1.4,Math.min(1.4,pitch+(e.clientY-drag[1])*0.01));drag=[e.clientX,e.clientY];};
-cv.onwheel=e=>{dist=Math.max(1,dist*(e.deltaY>0?1.1:0.9));e.preventDefault();};
+cv.onwheel=e=>{dist=Math.max(0.2*R+1,dist*(e.deltaY>0?1.1:0.9));e.preventDefault();};
 requestAnimationFrame(tick);
 </script></body></html>
 )JS";
