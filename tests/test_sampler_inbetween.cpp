@@ -13,12 +13,12 @@ namespace {
 using tmo::diff::SampleOptions;
 using tmo::diff::Sampler;
 
-struct Setup {
+struct Scene {
   static constexpr int64_t B = 2, T = 16, F = 524;
   std::shared_ptr<const tmo::ModelFile> m =
       tmo::ModelFile::from_memory(tmo::make_synthetic("tiny-transformer", 3), "tiny");
   std::vector<float> cond, noise, gt;
-  Setup() : cond(size_t(B * 768)), noise(size_t(B * T * F)), gt(noise.size()) {
+  Scene() : cond(size_t(B * 768)), noise(size_t(B * T * F)), gt(noise.size()) {
     tmo::diff::Rng r(11);
     r.normal(cond.data(), int64_t(cond.size()));
     r.normal(noise.data(), int64_t(noise.size()));
@@ -30,8 +30,8 @@ struct Setup {
   }
 };
 
-std::vector<float> inbetween(const Setup& s, double ratio, uint64_t seed) {
-  Sampler sampler(s.m, Setup::B, Setup::T, 10, true);
+std::vector<float> inbetween(const Scene& s, double ratio, uint64_t seed) {
+  Sampler sampler(s.m, Scene::B, Scene::T, 10, true);
   SampleOptions o;
   o.cfg = 3.5;
   o.seed = seed;
@@ -43,33 +43,33 @@ std::vector<float> inbetween(const Setup& s, double ratio, uint64_t seed) {
 }
 
 TEST(SamplerInbetween, KeepsBothEndsAndFillsTheMiddle) {
-  Setup s;
+  Scene s;
   std::vector<float> out = inbetween(s, 0.25, 5);  // floor(0.25 * 16) = 4 frames each end
-  for (int64_t b = 0; b < Setup::B; ++b)
-    for (int64_t t = 0; t < Setup::T; ++t) {
-      const float *o = Setup::frame(out, b, t), *g = Setup::frame(s.gt, b, t);
+  for (int64_t b = 0; b < Scene::B; ++b)
+    for (int64_t t = 0; t < Scene::T; ++t) {
+      const float *o = Scene::frame(out, b, t), *g = Scene::frame(s.gt, b, t);
       double diff = 0;
-      for (int64_t i = 0; i < Setup::F; ++i) {
+      for (int64_t i = 0; i < Scene::F; ++i) {
         ASSERT_TRUE(std::isfinite(o[i])) << "b " << b << " t " << t;
         diff = std::max(diff, double(std::fabs(o[i] - g[i])));
       }
-      if (t < 4 || t >= Setup::T - 4)
-        EXPECT_EQ(std::memcmp(o, g, sizeof(float) * Setup::F), 0) << "fixed frame " << t;
+      if (t < 4 || t >= Scene::T - 4)
+        EXPECT_EQ(std::memcmp(o, g, sizeof(float) * Scene::F), 0) << "fixed frame " << t;
       else
         EXPECT_GT(diff, 1e-3) << "generated frame " << t << " equals the ground truth";
     }
 }
 
 TEST(SamplerInbetween, RatioZeroFixesNothingAndSeedsRepeat) {
-  Setup s;
+  Scene s;
   std::vector<float> a = inbetween(s, 0.0, 5), b = inbetween(s, 0.0, 5), c = inbetween(s, 0.0, 6);
   EXPECT_EQ(a, b) << "same seed, different result";
   EXPECT_GT(tmo::test::rel_err(a, c), 1e-3) << "the seed does not reach the re-noising";
-  for (int64_t t = 0; t < Setup::T; ++t) {
+  for (int64_t t = 0; t < Scene::T; ++t) {
     double diff = 0;
-    for (int64_t i = 0; i < Setup::F; ++i)
+    for (int64_t i = 0; i < Scene::F; ++i)
       diff =
-          std::max(diff, double(std::fabs(Setup::frame(a, 0, t)[i] - Setup::frame(s.gt, 0, t)[i])));
+          std::max(diff, double(std::fabs(Scene::frame(a, 0, t)[i] - Scene::frame(s.gt, 0, t)[i])));
     EXPECT_GT(diff, 1e-3) << "frame " << t << " was kept with ratio 0";
   }
 }

@@ -129,9 +129,11 @@ function smooth(a){const r=4,w=[];let s=0;for(let i=-r;i<=r;i++){const v=Math.ex
 const SM=RAW.map(smooth);
 let cx=0,cz=0,lo=1e9,hi=-1e9;for(const a of RAW)for(let i=0;i<a.length;i+=3){cx+=a[i];cz+=a[i+2];lo=Math.min(lo,a[i+1]);hi=Math.max(hi,a[i+1]);}
 const n=RAW.length*T*J;cx/=n;cz/=n;
-// Fit the view: R is the farthest joint from the centre; at distance 3.3 R the whole motion
-// stays inside the window (people: R ~ 1-2 m, the usual 6 m; random weights: far larger).
-let R=0;for(const a of RAW)for(let i=0;i<a.length;i+=3)R=Math.max(R,Math.hypot(a[i]-cx,a[i+1]-(lo+hi)/2,a[i+2]-cz));
+// Fit the view: R is the 95th percentile of the joints' distances from the centre (outlier
+// frames aside); at distance 3.3 R that much stays inside the window (people: R ~ 1-2 m, the
+// usual 6 m; random weights: far larger).
+const DS=[];for(const a of RAW)for(let i=0;i<a.length;i+=3)DS.push(Math.hypot(a[i]-cx,a[i+1]-(lo+hi)/2,a[i+2]-cz));
+DS.sort((u,v)=>u-v);const R=DS[Math.floor(0.95*(DS.length-1))];
 const GS=Math.max(1,Math.round(R/3));
 let yaw=0.6,pitch=0.35,dist=Math.max(6,3.3*R),frame=0,playing=true,last=0;
 const cv=document.getElementById('c'),g=cv.getContext('2d'),sl=document.getElementById('t');
