@@ -15,6 +15,7 @@ with OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE removed from its environment (env -u).
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -78,14 +79,26 @@ def run_cpp(a, model, noise, cond, work):
     unset = sum((["-u", v] for v in OPENBLAS_VARS), [])
     gen = ["env", *unset, exe, "generate", "--model", msf, "--noise", os.path.join(work, "noise.npy"),
            "--cond", os.path.join(work, "cond.npy"), "--raw", "--out", y, "--steps", str(a.steps),
-           "--cfg", str(a.cfg), "--threads", str(a.threads)]
+           "--cfg", str(a.cfg), "--threads", str(a.threads), "--precision", a.precision]
     t0 = time.time()
     r = subprocess.run(gen, capture_output=True, text=True)
-    sec = time.time() - t0
+    wall = time.time() - t0
     if r.returncode != 0:
         print(f"C++ half failed ({r.returncode}): {r.stderr.strip()}")
         return None
-    return sec, np.load(y)
+    # timotion's own line: "...: B x T frames, K steps, cfg S in X s" — the sampling loop alone,
+    # the same span the PyTorch half times (text encoding and model loading excluded).
+    m = re.search(r"cfg [0-9.]+ in ([0-9.]+) s", r.stderr)
+    sec = float(m.group(1)) if m else wall
+    return sec, wall, np.load(y)
+
+
+def blas_in_use():
+    """The BLAS library torch has mapped (Debian's torch takes whatever libblas.so.3 points to)."""
+    torch.mm(torch.ones(64, 64), torch.ones(64, 64))
+    with open("/proc/self/maps") as f:
+        libs = {line.split()[-1] for line in f if "blas" in line.lower() and ".so" in line}
+    return ", ".join(sorted(os.path.basename(l) for l in libs)) or "unknown"
 
 
 def main():
@@ -101,8 +114,16 @@ def main():
     ap.add_argument("--work", help="folder for the ckpt / model / arrays (default: a temporary one)")
     ap.add_argument("--timotion", help="the C++ executable (default build/bin/timotion)")
     ap.add_argument("--no-cpp", action="store_true")
+    ap.add_argument("--precision", default="fp32", choices=["fp32", "bf16"], help="timotion's matrix products")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
+    if any(v in os.environ for v in OPENBLAS_VARS):
+        # the baseline was measured with both unset, for this command alone
+        env = {k: v for k, v in os.environ.items() if k not in OPENBLAS_VARS}
+        os.execve(sys.executable, [sys.executable] + sys.argv, env)
+    blas = blas_in_use()
+    if "openblas" not in blas:
+        print(f"warning: torch uses {blas}, not OpenBLAS as the baseline did: run tools/install-deps.sh --perf")
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     model = build_model(a.model, a.seed, a.clip_layers)
@@ -115,10 +136,10 @@ def main():
     sec_ref, cpu_ref = time.time() - t0, time.process_time() - c0
     res = dict(model=a.model, frames=a.frames, steps=a.steps, threads=a.threads, batch=a.batch,
                params_denoiser=ref.denoiser_parameters(model), seconds_pytorch=sec_ref, cpu_seconds_pytorch=cpu_ref,
-               load_average=os.getloadavg()[0],
+               load_average=os.getloadavg()[0], blas=blas, precision=a.precision,
                openblas_env={v: os.environ.get(v) for v in OPENBLAS_VARS})
     print(f"pytorch  {a.model}: {sec_ref:.2f} s per sample, {cpu_ref:.2f} s CPU ({res['params_denoiser'] / 1e6:.2f} M "
-          f"denoiser parameters, T {a.frames}, ddim{a.steps}, {a.threads} threads, load average "
+          f"denoiser parameters, T {a.frames}, ddim{a.steps}, {a.threads} threads, {blas}, load average "
           f"{res['load_average']:.1f})")
     if not a.no_cpp:
         work = a.work or tempfile.mkdtemp(prefix="compare_pytorch_")
@@ -129,11 +150,13 @@ def main():
             if not a.work:
                 shutil.rmtree(work, ignore_errors=True)
         if out:
-            sec_cpp, y = out
+            sec_cpp, wall_cpp, y = out
             diff = float(np.abs(y - y_ref.numpy()).max())
             rel = diff / float(np.abs(y_ref.numpy()).max())
-            res.update(seconds_cpp=sec_cpp, ratio=sec_ref / sec_cpp, max_abs_diff=diff, max_rel_diff=rel)
-            print(f"timotion {a.model}: {sec_cpp:.2f} s per sample (incl. process start and model load)")
+            res.update(seconds_cpp=sec_cpp, wall_seconds_cpp=wall_cpp, ratio=sec_ref / sec_cpp,
+                       max_abs_diff=diff, max_rel_diff=rel)
+            print(f"timotion {a.model}: {sec_cpp:.2f} s per sample ({a.precision}; {wall_cpp:.2f} s wall "
+                  f"with process start, model load and text encoding)")
             print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x; max |diff| {diff:.3e} (relative {rel:.3e})")
     if a.json:
         print(json.dumps(res))

@@ -3,6 +3,8 @@
 # `apt-get update` and `apt-get install` only when a package is missing.
 #   tools/install-deps.sh           build + test dependencies
 #   tools/install-deps.sh --browser also Chromium (for the HTML viewer's screenshot check)
+#   tools/install-deps.sh --perf    also OpenBLAS (PyTorch's BLAS for perf/compare_pytorch.py,
+#                                   as the baseline was measured; without it torch uses netlib)
 set -euo pipefail
 pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev libgtest-dev libgmock-dev
       libbenchmark-dev nlohmann-json3-dev libutf8proc-dev zlib1g-dev libcli11-dev
@@ -10,8 +12,9 @@ pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev libgtest-dev lib
 for a in "$@"; do
   case "$a" in
     --browser) pkgs+=(chromium) ;;
+    --perf) pkgs+=(libopenblas0-pthread) ;;
     --fuzz) pkgs+=(clang libclang-rt-14-dev) ;;
-    -h|--help) sed -n '2,5p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
     *) echo "install-deps.sh: unknown option $a" >&2; exit 2 ;;
   esac
 done
