@@ -81,6 +81,10 @@ add_executable(timotion ${TIMOTION_CLI_SRCS})
 target_compile_definitions(timotion PRIVATE TIMOTION_VERSION="${PROJECT_VERSION}")
 target_link_libraries(timotion PRIVATE timotion_diffusion CLI11::CLI11)
 target_compile_options(timotion PRIVATE ${TIMOTION_WARNINGS})
+install(TARGETS timotion RUNTIME DESTINATION bin)
+
+# The C API (include/timotion.h): libtimotion.so and its CMake / pkg-config package.
+add_subdirectory(tools/capi)
 
 if(TIMOTION_BUILD_TESTS)
   enable_testing()

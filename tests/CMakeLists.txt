@@ -37,3 +37,18 @@ if(CLANG_FORMAT)
     COMMAND ${CMAKE_COMMAND} -DCLANG_FORMAT=${CLANG_FORMAT} -DSRC=${PROJECT_SOURCE_DIR}
             -P ${CMAKE_CURRENT_SOURCE_DIR}/check_format.cmake)
 endif()
+
+# The C API tests go through libtimotion.so, the exported boundary (the engine's static
+# libraries they also link, through the support library, stay a separate copy: the shared
+# library keeps its own symbols internal).
+foreach(name test_capi test_e2e_capi)
+  if(TARGET ${name})
+    target_link_libraries(${name} PRIVATE timotion_shared)
+  endif()
+endforeach()
+# Two contexts generating at once on two threads (tools/test.sh runs it under TSan).
+find_package(Threads REQUIRED)
+add_executable(tsan_two_contexts ${CMAKE_CURRENT_SOURCE_DIR}/tsan/two_contexts.cpp)
+set_target_properties(tsan_two_contexts PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+target_link_libraries(tsan_two_contexts PRIVATE timotion_shared Threads::Threads)
+target_compile_options(tsan_two_contexts PRIVATE ${TIMOTION_WARNINGS})

@@ -19,5 +19,19 @@ if [ "${TIMOTION_SKIP_ASAN:-0}" != 1 ]; then
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build-asan --output-on-failure -j 2 -L unit || rc=1
 fi
+# ---- ThreadSanitizer (capi): two contexts generating at once on two threads. libgomp is not
+# TSan-instrumented (its team hand-off shows as false races), so OpenMP runs 1 thread per
+# context here (OMP_NUM_THREADS=1 and tm_options.threads = 1): the concurrency checked is
+# that of the library's own state across application threads.
+if [ "${TIMOTION_SKIP_TSAN:-0}" != 1 ]; then
+  echo "== build (ThreadSanitizer)"
+  tools/build.sh tsan timotion tsan_two_contexts
+  echo "== two contexts on two threads under TSan"
+  tsan_model=build-tsan/tiny-transformer.safetensors
+  build-tsan/bin/timotion make-model --preset tiny-transformer --seed 1 --out "$tsan_model" 2>/dev/null
+  OMP_NUM_THREADS=1 TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
+    build-tsan/tests/tsan_two_contexts "$tsan_model" 1 || rc=1
+fi
+# ---- end ThreadSanitizer
 echo "== test.sh finished in $(( $(date +%s) - start )) s, $([ $rc = 0 ] && echo PASSED || echo FAILED)"
 exit $rc
