@@ -52,3 +52,9 @@ add_executable(tsan_two_contexts ${CMAKE_CURRENT_SOURCE_DIR}/tsan/two_contexts.c
 set_target_properties(tsan_two_contexts PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
 target_link_libraries(tsan_two_contexts PRIVATE timotion_shared Threads::Threads)
 target_compile_options(tsan_two_contexts PRIVATE ${TIMOTION_WARNINGS})
+# The same in the ordinary suite, with 2 OpenMP threads per context (slow under the
+# sanitizers, so labelled e2e).
+add_test(NAME two_contexts
+  COMMAND sh -c "\"$<TARGET_FILE:timotion>\" make-model --preset tiny-transformer --seed 1 --out two_contexts.safetensors 2>/dev/null && \"$<TARGET_FILE:tsan_two_contexts>\" two_contexts.safetensors 2"
+  WORKING_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+set_tests_properties(two_contexts PROPERTIES LABELS e2e TIMEOUT 600)
