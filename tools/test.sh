@@ -25,10 +25,10 @@ fi
 # that of the library's own state across application threads.
 if [ "${TIMOTION_SKIP_TSAN:-0}" != 1 ]; then
   echo "== build (ThreadSanitizer)"
-  tools/build.sh tsan timotion tsan_two_contexts
+  tools/build.sh tsan tsan_two_contexts
   echo "== two contexts on two threads under TSan"
   tsan_model=build-tsan/tiny-transformer.safetensors
-  build-tsan/bin/timotion make-model --preset tiny-transformer --seed 1 --out "$tsan_model" 2>/dev/null
+  build/bin/timotion make-model --preset tiny-transformer --seed 1 --out "$tsan_model" 2>/dev/null
   OMP_NUM_THREADS=1 TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
     build-tsan/tests/tsan_two_contexts "$tsan_model" 1 || rc=1
 fi

@@ -10,6 +10,6 @@ namespace tmo::alloc {
 void enable(bool on);
 uint64_t count();  // allocations made while enabled since the last reset
 void reset();
-bool hooks_active();  // false under AddressSanitizer (which owns malloc)
+bool hooks_active();  // false under AddressSanitizer or ThreadSanitizer (they own malloc)
 
 }  // namespace tmo::alloc
