@@ -233,12 +233,11 @@ File::~File() {
 
 Image layout(const std::vector<TensorDecl>& tensors,
              const std::map<std::string, std::string>& metadata) {
-  // begin_i = round_up(end_{i-1}, 8); end_i = begin_i + numel_i * dtype size.
-  json h = json::object();
-  std::vector<uint64_t> begins;
-  uint64_t pos = 0;
-  for (const auto& t : tensors) {
-    if (t.name.empty() || t.name == "__metadata__" || h.contains(t.name))
+  std::set<std::string> names;
+  std::vector<uint64_t> bytes(tensors.size());
+  for (size_t i = 0; i < tensors.size(); ++i) {
+    const TensorDecl& t = tensors[i];
+    if (t.name.empty() || t.name == "__metadata__" || !names.insert(t.name).second)
       throw Error("safetensors writer: bad or duplicate tensor name '" + t.name + "'");
     uint64_t numel = 1;
     for (int64_t d : t.shape) {
@@ -246,11 +245,28 @@ Image layout(const std::vector<TensorDecl>& tensors,
         throw Error("safetensors writer: tensor '" + t.name + "' has a negative dimension");
       numel *= static_cast<uint64_t>(d);
     }
-    pos = (pos + 7) / 8 * 8;
-    uint64_t end = pos + numel * dtype_size(t.dtype);
-    h[t.name] = {{"dtype", dtype_name(t.dtype)}, {"shape", t.shape}, {"data_offsets", {pos, end}}};
-    begins.push_back(pos);
-    pos = end;
+    bytes[i] = numel * dtype_size(t.dtype);
+  }
+  // Data order: dtype size descending, then name. Packed back to back (begin_k = end_{k-1},
+  // no gaps, as the reference validator requires): every tensor then starts at a multiple of
+  // its own dtype size, because all bytes before it belong to tensors of larger (or equal)
+  // power-of-two sizes, and the data section itself starts 8-aligned.
+  std::vector<size_t> order(tensors.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    size_t sa = dtype_size(tensors[a].dtype), sb = dtype_size(tensors[b].dtype);
+    return sa != sb ? sa > sb : tensors[a].name < tensors[b].name;
+  });
+  json h = json::object();
+  std::vector<uint64_t> begins(tensors.size());
+  uint64_t pos = 0;
+  for (size_t i : order) {
+    const TensorDecl& t = tensors[i];
+    begins[i] = pos;
+    h[t.name] = {{"dtype", dtype_name(t.dtype)},
+                 {"shape", t.shape},
+                 {"data_offsets", {pos, pos + bytes[i]}}};
+    pos += bytes[i];
   }
   if (!metadata.empty()) h["__metadata__"] = metadata;
   std::string text = h.dump();

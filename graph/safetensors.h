@@ -1,9 +1,11 @@
 // safetensors files: an 8-byte little-endian header length N, N bytes of JSON
 // {"name": {"dtype": "F32", "shape": [..], "data_offsets": [begin, end]}, ...,
 //  "__metadata__": {"key": "value", ...}}, then the data section; offsets are relative to it.
-// The reader validates everything before anything is used (see parse()); the writer pads the
-// header with spaces and every tensor's begin to a multiple of 8 bytes (so the data section and
-// each tensor are 8-byte aligned in the file) and writes atomically (temporary file + rename).
+// The reader validates everything before anything is used (see parse()); it accepts gaps between
+// tensors but never overlaps. The writer pads the header with spaces so that the data section
+// starts 8-byte aligned, and packs the tensors back to back with no gaps (the reference
+// validator's rule), ordered by dtype size descending, then name: each tensor is aligned to its
+// dtype size. Files are written atomically (temporary file + rename) by write_file_atomic.
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -81,7 +83,8 @@ struct Image {
   std::vector<uint8_t> bytes;
   std::vector<size_t> offsets;  // absolute offset of each declared tensor in `bytes`
 };
-// Data are laid out in declaration order, each begin rounded up to a multiple of 8.
+// Data are ordered by dtype size descending (I64; F32, I32; BF16, F16; U8), then by name, and
+// packed without gaps from offset 0; offsets[i] still belongs to tensors[i].
 Image layout(const std::vector<TensorDecl>& tensors,
              const std::map<std::string, std::string>& metadata);
 

@@ -12,7 +12,8 @@ what the weights do not show (attention heads of the transformer / InterGen, the
 direction and shift) comes from the options. Any failure prints one line and exits 1, leaving
 no output file. The safetensors file is written here directly (the `safetensors` package is not
 needed), in the layout of the C++ writer (graph/safetensors.cpp): header keys sorted, compact
-JSON padded with spaces to a multiple of 8, tensors in state-dict order, each 8-byte aligned.
+JSON padded with spaces to a multiple of 8, tensors ordered by dtype size descending then name,
+packed with no gaps.
 """
 import argparse
 import gzip
@@ -321,11 +322,16 @@ def encode(name, a, dtype):
     return "F16", h.tobytes()
 
 
+DTYPE_SIZE = {"I64": 8, "F32": 4, "I32": 4, "BF16": 2, "F16": 2, "U8": 1}
+
+
 def write_safetensors(path, tensors, metadata):
-    """tensors: [(name, dtype, shape, bytes)] in data order."""
+    """tensors: [(name, dtype, shape, bytes)]. Data order: dtype size descending, then name,
+    packed back to back from offset 0 (no gaps: the reference validator's rule); the data
+    section starts 8-aligned, so each tensor is aligned to its dtype size."""
+    tensors = sorted(tensors, key=lambda t: (-DTYPE_SIZE[t[1]], t[0]))
     header, pos = {}, 0
     for name, dt, shape, data in tensors:
-        pos = (pos + 7) // 8 * 8
         header[name] = {"dtype": dt, "shape": list(shape), "data_offsets": [pos, pos + len(data)]}
         pos += len(data)
     header["__metadata__"] = metadata
@@ -336,12 +342,8 @@ def write_safetensors(path, tensors, metadata):
         with open(tmp, "wb") as f:
             f.write(len(text).to_bytes(8, "little"))
             f.write(text)
-            written = 0
             for _, _, _, data in tensors:
-                start = (written + 7) // 8 * 8
-                f.write(b"\0" * (start - written))
                 f.write(data)
-                written = start + len(data)
         os.replace(tmp, path)
     except OSError as e:
         if os.path.exists(tmp):
