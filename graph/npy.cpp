@@ -126,9 +126,11 @@ NpyArray parse_npy(const uint8_t* data, size_t size, const std::string& name) {
   if (size_t(n) > (size - off) / esz)
     throw Error(name + ": truncated .npy data (shape " + a.shape_str() + ")");
   const uint8_t* src = data + off;
+  // memcpy with a null destination is undefined even for 0 bytes: an empty array's vector has
+  // no storage, so it copies nothing.
   if (dt == "<f4") {
     a.f32.resize(n);
-    std::memcpy(a.f32.data(), src, n * 4);
+    if (n > 0) std::memcpy(a.f32.data(), src, n * 4);
   } else if (dt == "<f8") {
     a.f32.resize(n);
     for (int64_t i = 0; i < n; ++i) {
@@ -139,7 +141,7 @@ NpyArray parse_npy(const uint8_t* data, size_t size, const std::string& name) {
   } else if (dt == "<i4") {
     a.is_int = true;
     a.i32.resize(n);
-    std::memcpy(a.i32.data(), src, n * 4);
+    if (n > 0) std::memcpy(a.i32.data(), src, n * 4);
   } else {
     a.is_int = true;
     a.i32.resize(n);

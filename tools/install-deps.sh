@@ -3,6 +3,7 @@
 # `apt-get update` and `apt-get install` only when a package is missing.
 #   tools/install-deps.sh           build + test dependencies
 #   tools/install-deps.sh --browser also Chromium (for the HTML viewer's screenshot check)
+#   tools/install-deps.sh --fuzz    also clang, its libFuzzer runtime and libomp (tools/fuzz.sh)
 set -euo pipefail
 pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev libgtest-dev libgmock-dev
       libbenchmark-dev nlohmann-json3-dev libutf8proc-dev zlib1g-dev libcli11-dev
@@ -10,8 +11,8 @@ pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev libgtest-dev lib
 for a in "$@"; do
   case "$a" in
     --browser) pkgs+=(chromium) ;;
-    --fuzz) pkgs+=(clang libclang-rt-14-dev) ;;
-    -h|--help) sed -n '2,5p' "$0"; exit 0 ;;
+    --fuzz) pkgs+=(clang libclang-rt-14-dev libomp-dev) ;;
+    -h|--help) sed -n '2,6p' "$0"; exit 0 ;;
     *) echo "install-deps.sh: unknown option $a" >&2; exit 2 ;;
   esac
 done

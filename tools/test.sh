@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite: installs what is missing, builds Release and the sanitizer build,
 # runs every test through ctest and prints the summary. Golden-data tests read ../shared
-# (or $TIMOTION_SHARED) and skip, saying so, where it is absent.
+# (or $TIMOTION_SHARED) and skip, saying so, where it is absent. With clang++ present it also
+# runs each libFuzzer target for 30 s (tools/fuzz.sh; TIMOTION_SKIP_FUZZ=1 skips that).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/install-deps.sh
@@ -18,6 +19,15 @@ if [ "${TIMOTION_SKIP_ASAN:-0}" != 1 ]; then
   echo "== unit tests under ASan+UBSan"
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build-asan --output-on-failure -j 2 -L unit || rc=1
+fi
+# Fuzzing (tools/fuzz.sh): 30 s per libFuzzer target, when clang is installed.
+if [ "${TIMOTION_SKIP_FUZZ:-0}" != 1 ]; then
+  if command -v clang++ >/dev/null 2>&1; then
+    echo "== fuzzing (30 s per target; TIMOTION_SKIP_FUZZ=1 skips)"
+    tools/fuzz.sh 30 || rc=1
+  else
+    echo "== fuzzing skipped: clang++ is absent (tools/install-deps.sh --fuzz installs it)"
+  fi
 fi
 echo "== test.sh finished in $(( $(date +%s) - start )) s, $([ $rc = 0 ] && echo PASSED || echo FAILED)"
 exit $rc
