@@ -5,6 +5,7 @@
 #   tools/install-deps.sh --browser also Chromium (for the HTML viewer's screenshot check)
 #   tools/install-deps.sh --perf    also OpenBLAS (PyTorch's BLAS for perf/compare_pytorch.py,
 #                                   as the baseline was measured; without it torch uses netlib)
+#   tools/install-deps.sh --fuzz    also clang, its libFuzzer runtime and libomp (tools/fuzz.sh)
 set -euo pipefail
 pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev libgtest-dev libgmock-dev
       libbenchmark-dev nlohmann-json3-dev libutf8proc-dev zlib1g-dev libcli11-dev
@@ -13,8 +14,8 @@ for a in "$@"; do
   case "$a" in
     --browser) pkgs+=(chromium) ;;
     --perf) pkgs+=(libopenblas0-pthread) ;;
-    --fuzz) pkgs+=(clang libclang-rt-14-dev) ;;
-    -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
+    --fuzz) pkgs+=(clang libclang-rt-14-dev libomp-dev) ;;
+    -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
     *) echo "install-deps.sh: unknown option $a" >&2; exit 2 ;;
   esac
 done

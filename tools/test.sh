@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The whole test suite: installs what is missing, builds Release and the sanitizer build,
 # runs every test through ctest and prints the summary. Golden-data tests read ../shared
-# (or $TIMOTION_SHARED) and skip, saying so, where it is absent.
+# (or $TIMOTION_SHARED) and skip, saying so, where it is absent. With clang++ present it also
+# runs each libFuzzer target for 30 s (tools/fuzz.sh; TIMOTION_SKIP_FUZZ=1 skips that).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-tools/install-deps.sh
+tools/install-deps.sh --browser  # Chromium: the viewer check (tests/test_e2e_viewer.cpp)
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 start=$(date +%s)
 echo "== build (Release)"
@@ -33,5 +34,14 @@ if [ "${TIMOTION_SKIP_TSAN:-0}" != 1 ]; then
     build-tsan/tests/tsan_two_contexts "$tsan_model" 1 || rc=1
 fi
 # ---- end ThreadSanitizer
+# Fuzzing (tools/fuzz.sh): 30 s per libFuzzer target, when clang is installed.
+if [ "${TIMOTION_SKIP_FUZZ:-0}" != 1 ]; then
+  if command -v clang++ >/dev/null 2>&1; then
+    echo "== fuzzing (30 s per target; TIMOTION_SKIP_FUZZ=1 skips)"
+    tools/fuzz.sh 30 || rc=1
+  else
+    echo "== fuzzing skipped: clang++ is absent (tools/install-deps.sh --fuzz installs it)"
+  fi
+fi
 echo "== test.sh finished in $(( $(date +%s) - start )) s, $([ $rc = 0 ] && echo PASSED || echo FAILED)"
 exit $rc
