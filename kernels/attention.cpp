@@ -8,6 +8,7 @@
 
 #include "kernels/dense_isa.h"
 #include "kernels/error.h"
+#include "kernels/parallel.h"
 
 namespace tmo::k {
 using namespace detail;
@@ -16,37 +17,34 @@ namespace {
 void attention_scalar(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
                       const int32_t* kv_valid) {
   static thread_local std::vector<float> p;  // logits of one row; grows only
-#pragma omp parallel if (worth_threads(d.B * d.H * d.Nq * d.Nk))
-  {
+  parallel_team(worth_threads(d.B * d.H * d.Nq * d.Nk), [&](int, int) {
     if (p.size() < size_t(d.Nk)) p.resize(size_t(d.Nk));
-#pragma omp for collapse(2)
-    for (int64_t b = 0; b < d.B; ++b)
-      for (int64_t h = 0; h < d.H; ++h) {
-        const int64_t nk = kv_valid ? std::clamp<int64_t>(kv_valid[b], 0, d.Nk) : d.Nk;
-        for (int64_t n = 0; n < d.Nq; ++n) {
-          const int64_t lim = d.causal ? std::min(nk, n + 1) : nk;
-          const float* qr = q + (b * d.Nq + n) * d.ldq + h * d.dh;
-          float mx = d.zero_attn ? 0.f : -INFINITY;
-          for (int64_t m = 0; m < lim; ++m) {
-            const float* kr = k + (b * d.Nk + m) * d.ldk + h * d.dh;
-            float s = 0.f;
-            for (int64_t c = 0; c < d.dh; ++c) s += qr[c] * kr[c];
-            p[m] = s * d.scale;
-            mx = std::max(mx, p[m]);
-          }
-          float l = d.zero_attn ? std::exp(-mx) : 0.f;
-          for (int64_t m = 0; m < lim; ++m) l += (p[m] = std::exp(p[m] - mx));
-          const float inv = l > 0.f ? 1.f / l : 0.f;
-          float* orow = o + (b * d.Nq + n) * d.ldo + h * d.dh;
-          for (int64_t c = 0; c < d.dh; ++c) {
-            float acc = 0.f;
-            for (int64_t m = 0; m < lim; ++m)
-              acc += p[m] * v[(b * d.Nk + m) * d.ldv + h * d.dh + c];
-            orow[c] = acc * inv;
-          }
+    team_for(d.B * d.H, [&](int64_t bh) {
+      const int64_t b = bh / d.H, h = bh % d.H;
+      const int64_t nk = kv_valid ? std::clamp<int64_t>(kv_valid[b], 0, d.Nk) : d.Nk;
+      for (int64_t n = 0; n < d.Nq; ++n) {
+        const int64_t lim = d.causal ? std::min(nk, n + 1) : nk;
+        const float* qr = q + (b * d.Nq + n) * d.ldq + h * d.dh;
+        float mx = d.zero_attn ? 0.f : -INFINITY;
+        for (int64_t m = 0; m < lim; ++m) {
+          const float* kr = k + (b * d.Nk + m) * d.ldk + h * d.dh;
+          float s = 0.f;
+          for (int64_t c = 0; c < d.dh; ++c) s += qr[c] * kr[c];
+          p[m] = s * d.scale;
+          mx = std::max(mx, p[m]);
+        }
+        float l = d.zero_attn ? std::exp(-mx) : 0.f;
+        for (int64_t m = 0; m < lim; ++m) l += (p[m] = std::exp(p[m] - mx));
+        const float inv = l > 0.f ? 1.f / l : 0.f;
+        float* orow = o + (b * d.Nq + n) * d.ldo + h * d.dh;
+        for (int64_t c = 0; c < d.dh; ++c) {
+          float acc = 0.f;
+          for (int64_t m = 0; m < lim; ++m) acc += p[m] * v[(b * d.Nk + m) * d.ldv + h * d.dh + c];
+          orow[c] = acc * inv;
         }
       }
-  }
+    });
+  });
 }
 }  // namespace
 

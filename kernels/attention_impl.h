@@ -17,6 +17,7 @@
 #include "kernels/simd.h"
 
 #include "kernels/gemm_impl.h"
+#include "kernels/parallel.h"
 
 namespace tmo::k::detail {
 
@@ -206,15 +207,15 @@ void attention_run(const AttnDesc& d, const float* q, const float* k, const floa
   const int64_t step = (rows + 5) / 6 * 6;
   chunks = (d.Nq + step - 1) / step;
   const int64_t tasks = bh * chunks;
-#pragma omp parallel if (threads > 1 && tasks > 1)
-  {
+  // every thread sizes its scratch first: later calls allocate nothing, whichever tasks
+  // the dynamic schedule gives it
+  parallel_team(threads > 1 && tasks > 1, [&](int, int) {
     Attn<A, NVmax>::prepare(d);
-#pragma omp for schedule(dynamic, 1)
-    for (int64_t t = 0; t < tasks; ++t) {
+    team_for_dynamic(tasks, [&](int64_t t) {
       const int64_t b = t / (d.H * chunks), h = (t / chunks) % d.H, c = t % chunks;
       Attn<A, NVmax>::task(d, q, k, v, o, kv_valid, b, h, c * step, std::min(d.Nq, (c + 1) * step));
-    }
-  }
+    });
+  });
 }
 
 }  // namespace tmo::k::detail

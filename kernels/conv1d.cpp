@@ -5,12 +5,12 @@
 // Kw = 1 needs no im2col: the product reads x directly.
 #include <algorithm>
 #include <cstring>
-#include <omp.h>
 #include <string>
 #include <vector>
 
 #include "kernels/dense_isa.h"
 #include "kernels/error.h"
+#include "kernels/parallel.h"
 
 namespace tmo::k {
 
@@ -56,8 +56,7 @@ void Conv1d::run(const float* x, float* y, int64_t T, float* scratch, const floa
   if (d.Kw == 1) return impl_->mm->run(x, y, d.B * T, R);
   if (!scratch) throw Error("conv1d: scratch buffer missing");
   const int64_t KC = d.Kw * d.Cin, half = (d.Kw - 1) / 2, rows = d.B * T;
-#pragma omp parallel for if (detail::worth_threads(rows * KC))
-  for (int64_t r = 0; r < rows; ++r) {
+  detail::parallel_for(rows, detail::worth_threads(rows * KC), [&](int64_t r) {
     const int64_t b = r / T, t = r % T;
     for (int64_t j = 0; j < d.Kw; ++j) {
       const int64_t s = t + (j - half) * d.dil;
@@ -67,7 +66,7 @@ void Conv1d::run(const float* x, float* y, int64_t T, float* scratch, const floa
       else
         std::memcpy(dst, x + (b * T + s) * d.Cin, sizeof(float) * size_t(d.Cin));
     }
-  }
+  });
   impl_->mm->run(scratch, y, rows, R);
 }
 

@@ -5,10 +5,9 @@
 // memory; the Kw input rows an output row reads are the previous rows' (cached). The filter is
 // first transposed to (Kw, C) so that tap j of a channel vector is one load.
 #pragma once
-#include <omp.h>
-
 #include <vector>
 
+#include "kernels/parallel.h"
 #include "kernels/seq_impl.h"
 #include "kernels/seq_math.h"
 
@@ -53,16 +52,13 @@ void dwconv_impl(const DwconvArgs& s) {
   for (int64_t c = 0; c < s.C; ++c)
     for (int64_t j = 0; j < s.Kw; ++j) wt[j * s.C + c] = s.W[c * s.Kw + j];
   const int64_t rows = s.B * s.N;
-#pragma omp parallel if (rows * s.C > (1 << 14))
-  {
-    // a contiguous range of rows per thread
-    const int64_t nt = omp_get_num_threads(), t = omp_get_thread_num();
-    const int64_t r0 = rows * t / nt, r1 = rows * (t + 1) / nt;
+  // a contiguous range of rows per thread
+  detail::parallel_ranges(rows, rows * s.C > (1 << 14), [&](int64_t r0, int64_t r1) {
     if (s.Kw == 4)
       dwconv_rows<A, 4>(s, wt, r0, r1);
     else
       dwconv_rows<A, 0>(s, wt, r0, r1);
-  }
+  });
 }
 
 }  // namespace

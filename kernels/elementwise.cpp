@@ -5,6 +5,7 @@
 
 #include "kernels/act.h"
 #include "kernels/dense_isa.h"
+#include "kernels/parallel.h"
 
 namespace tmo::k {
 using namespace detail;
@@ -36,35 +37,33 @@ void softmax_row_scalar(float* x, int64_t n) {
 void activation(float* x, int64_t ld, int64_t rows, int64_t cols, Act act) {
   if (act == Act::none) return;
   auto f = TMO_PICK(act_row);
-#pragma omp parallel for if (worth_threads(rows * cols))
-  for (int64_t r = 0; r < rows; ++r) f(x + r * ld, cols, act);
+  parallel_for(rows, worth_threads(rows * cols), [&](int64_t r) { f(x + r * ld, cols, act); });
 }
 
 void mul_act(const float* x, int64_t ldx, const float* g, int64_t ldg, float* y, int64_t ldy,
              int64_t rows, int64_t cols, Act act) {
   auto f = TMO_PICK(mul_act_row);
-#pragma omp parallel for if (worth_threads(rows * cols))
-  for (int64_t r = 0; r < rows; ++r) f(x + r * ldx, g + r * ldg, y + r * ldy, cols, act);
+  parallel_for(rows, worth_threads(rows * cols),
+               [&](int64_t r) { f(x + r * ldx, g + r * ldg, y + r * ldy, cols, act); });
 }
 
 void axpby(float alpha, const float* a, int64_t lda, float beta, const float* b, int64_t ldb,
            float* y, int64_t ldy, int64_t rows, int64_t cols) {
   auto f = TMO_PICK(axpby_row);
-#pragma omp parallel for if (worth_threads(rows * cols))
-  for (int64_t r = 0; r < rows; ++r) f(alpha, a + r * lda, beta, b + r * ldb, y + r * ldy, cols);
+  parallel_for(rows, worth_threads(rows * cols),
+               [&](int64_t r) { f(alpha, a + r * lda, beta, b + r * ldb, y + r * ldy, cols); });
 }
 
 void add_row(const float* x, int64_t ldx, const float* v, float* y, int64_t ldy, int64_t rows,
              int64_t cols) {
   auto f = TMO_PICK(add_row_row);
-#pragma omp parallel for if (worth_threads(rows * cols))
-  for (int64_t r = 0; r < rows; ++r) f(x + r * ldx, v, y + r * ldy, cols);
+  parallel_for(rows, worth_threads(rows * cols),
+               [&](int64_t r) { f(x + r * ldx, v, y + r * ldy, cols); });
 }
 
 void softmax_rows(float* x, int64_t ld, int64_t rows, int64_t cols) {
   auto f = TMO_PICK(softmax_row);
-#pragma omp parallel for if (worth_threads(rows * cols))
-  for (int64_t r = 0; r < rows; ++r) f(x + r * ld, cols);
+  parallel_for(rows, worth_threads(rows * cols), [&](int64_t r) { f(x + r * ld, cols); });
 }
 
 // softplus(x) = log(1 + exp(x)), and x itself above PyTorch's threshold 20.

@@ -10,13 +10,13 @@
 //   bf16: Wp[p][k/2][c][k%2] = bf16(W[64p + c][k])   (K padded to even with zeros)
 // Work split: tasks of (48 rows) x (2 panels), handed out dynamically to the OpenMP threads.
 #include <algorithm>
-#include <omp.h>
 #include <string>
 
 #include "kernels/act.h"
 #include "kernels/aligned.h"
 #include "kernels/dense_isa.h"
 #include "kernels/error.h"
+#include "kernels/parallel.h"
 
 namespace tmo::k {
 using namespace detail;
@@ -134,25 +134,22 @@ void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
   }
   const int64_t tm = (M + kTaskRows - 1) / kTaskRows, tp = (I.P + kTaskPanels - 1) / kTaskPanels;
   const int64_t tasks = tm * tp;
-  const bool par = tasks > 1 && omp_get_max_threads() > 1 && M * d.N * d.K >= (int64_t(1) << 18);
-#pragma omp parallel if (par)
-  {
+  const bool par = tasks > 1 && M * d.N * d.K >= (int64_t(1) << 18);
+  parallel_team(par, [&](int, int) {
     // bf16 activations: X -> Xb (or rounded f32 copy when the CPU lacks AVX512-BF16)
-    if (I.mode == Mode::bf16_hw) {
-#pragma omp for schedule(static)
-      for (int64_t r = 0; r < M; ++r)
-        to_bf16_rows_avx512(X, d.ldx, I.Xb.data(), I.Kp, r, r + 1, d.K);
-    } else if (I.mode == Mode::bf16_emulated) {
-#pragma omp for schedule(static)
-      for (int64_t r = 0; r < M; ++r)
+    if (I.mode == Mode::bf16_hw)
+      team_for(M,
+               [&](int64_t r) { to_bf16_rows_avx512(X, d.ldx, I.Xb.data(), I.Kp, r, r + 1, d.K); });
+    else if (I.mode == Mode::bf16_emulated)
+      team_for(M, [&](int64_t r) {
         for (int64_t k = 0; k < d.K; ++k) I.Xr[r * d.K + k] = bf16_round(X[r * d.ldx + k]);
-    }
-#pragma omp for schedule(dynamic, 1)  // a descheduled thread's share is taken over
-    for (int64_t t = 0; t < tasks; ++t) {
+      });
+    // dynamic: a descheduled thread's share is taken over
+    team_for_dynamic(tasks, [&](int64_t t) {
       const int64_t m0 = (t / tp) * kTaskRows, p0 = (t % tp) * kTaskPanels;
       gemm(g, m0, std::min(M, m0 + kTaskRows), p0, std::min(I.P, p0 + kTaskPanels));
-    }
-  }
+    });
+  });
 }
 
 }  // namespace tmo::k

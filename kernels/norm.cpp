@@ -1,11 +1,11 @@
 // LayerNorm, AdaLN, GroupNorm: rows split over OpenMP threads, each chunk done by the ISA's
 // routine (norm_impl.h) or the scalar loops below (the same two-pass statistics).
 #include <cmath>
-#include <omp.h>
 
 #include "kernels/act.h"
 #include "kernels/dense_isa.h"
 #include "kernels/error.h"
+#include "kernels/parallel.h"
 
 namespace tmo::k {
 using namespace detail;
@@ -63,13 +63,7 @@ void groupnorm_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_
 // Runs f(r0, r1) over rows split in equal contiguous chunks, one per thread.
 template <class F>
 void over_rows(int64_t rows, int64_t C, F f) {
-  if (!worth_threads(rows * C) || omp_get_max_threads() == 1) return f(int64_t(0), rows);
-#pragma omp parallel
-  {
-    const int64_t nt = omp_get_num_threads(), t = omp_get_thread_num();
-    const int64_t r0 = rows * t / nt, r1 = rows * (t + 1) / nt;
-    if (r0 < r1) f(r0, r1);
-  }
+  parallel_ranges(rows, worth_threads(rows * C), f);
 }
 }  // namespace
 

@@ -5,6 +5,7 @@
 // States are taken in chunks of at most kScanChunk (16, Mamba's d_state: one chunk); the
 // output is linear in the chunks' partial sums, so later chunks accumulate into y.
 #pragma once
+#include "kernels/parallel.h"
 #include "kernels/seq_impl.h"
 #include "kernels/seq_math.h"
 
@@ -58,9 +59,8 @@ void scan_impl(const ScanArgs& a) {
   constexpr int64_t L = vf<A>::size;
   const ScanDesc& d = a.d;
   const int64_t nblk = (d.d_inner + L - 1) / L, tasks = d.B * nblk;
-// dynamic: a block is ~0.1 ms of work, and a busy machine may stall one thread
-#pragma omp parallel for schedule(dynamic, 1) if (tasks > 1)
-  for (int64_t t = 0; t < tasks; ++t) {
+  // dynamic: a block is ~0.1 ms of work, and a busy machine may stall one thread
+  detail::parallel_for_dynamic(tasks, true, [&](int64_t t) {
     const int64_t b = t / nblk, c0 = (t % nblk) * L, nc = std::min(L, d.d_inner - c0);
     for (int64_t s0 = 0; s0 < d.d_state; s0 += kScanChunk) {
       const int64_t ns = std::min(kScanChunk, d.d_state - s0);
@@ -69,7 +69,7 @@ void scan_impl(const ScanArgs& a) {
       else
         scan_block<A, 0>(a, b, c0, nc, s0, ns);
     }
-  }
+  });
 }
 
 }  // namespace

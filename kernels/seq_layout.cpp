@@ -5,6 +5,7 @@
 #include <string>
 
 #include "kernels/error.h"
+#include "kernels/parallel.h"
 #include "kernels/seq_layout_impl.h"
 
 namespace tmo::k {
@@ -28,15 +29,14 @@ void interleave(const float* a, int64_t lda, const float* b, int64_t ldb, float*
   check_dims("interleave", B, T, C);
   const int64_t rows = B * T;
   const size_t bytes = size_t(C) * sizeof(float);
-#pragma omp parallel for schedule(static) if (rows * C > kParallelFloats)
-  for (int64_t r = 0; r < rows; ++r) {
+  detail::parallel_for(rows, rows * C > kParallelFloats, [&](int64_t r) {
     float* x0 = X + 2 * r * 2 * C;
     float* x1 = x0 + 2 * C;
     std::memcpy(x0, a + r * lda, bytes);
     std::memcpy(x0 + C, b + r * ldb, bytes);
     std::memcpy(x1, b + r * ldb, bytes);
     std::memcpy(x1 + C, a + r * lda, bytes);
-  }
+  });
 }
 
 void split_sum(const float* X, float* a, int64_t lda, float* b, int64_t ldb, int64_t B, int64_t T,
@@ -66,8 +66,7 @@ void token_shift(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, 
   if (x == y) throw Error("token_shift: x and y must not alias");
   const int64_t half = hs / 2, H = D / hs;
   const size_t bytes = size_t(half) * sizeof(float);
-#pragma omp parallel for schedule(static) if (B * N * D > kParallelFloats)
-  for (int64_t r = 0; r < B * N; ++r) {
+  detail::parallel_for(B * N, B * N * D > kParallelFloats, [&](int64_t r) {
     const int64_t b = r / N, n = r % N;
     const int64_t lo = n - d, hi = n + d;  // source rows of the two halves
     float* yr = y + r * ldy;
@@ -82,7 +81,7 @@ void token_shift(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, 
       else
         std::memset(yh + half, 0, bytes);
     }
-  }
+  });
 }
 
 }  // namespace tmo::k

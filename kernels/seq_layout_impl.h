@@ -1,5 +1,6 @@
 // split_sum on one xsimd arch (see kernels/seq_layout.cpp for the public functions).
 #pragma once
+#include "kernels/parallel.h"
 #include "kernels/seq_impl.h"
 #include "kernels/seq_math.h"
 
@@ -20,13 +21,12 @@ inline void add_row(const float* p, const float* q, float* y, int64_t n) {
 template <class A>
 void split_sum_impl(const SplitSumArgs& s) {
   const int64_t rows = s.B * s.T, C = s.C;
-#pragma omp parallel for schedule(static) if (rows * C > (1 << 15))
-  for (int64_t r = 0; r < rows; ++r) {
+  detail::parallel_for(rows, rows * C > (1 << 15), [&](int64_t r) {
     const float* x0 = s.X + (2 * r) * 2 * C;  // X[b, 2j], with r = b*T + j
     const float* x1 = x0 + 2 * C;             // X[b, 2j+1]
     add_row<A>(x0, x1 + C, s.a + r * s.lda, C);
     add_row<A>(x0 + C, x1, s.b + r * s.ldb, C);
-  }
+  });
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 #pragma once
 #include <vector>
 
+#include "kernels/parallel.h"
 #include "kernels/seq_impl.h"
 #include "kernels/seq_math.h"
 
@@ -75,11 +76,11 @@ void wkv6_impl(const Wkv6Args& s) {
   constexpr int64_t L = vf<A>::size;
   const int64_t N = s.N, hs = s.hs, nh = s.D / hs, tasks = s.B * nh;
   const int64_t e_floats = (N * hs + 15) / 16 * 16, b_floats = (N + 15) / 16 * 16;
-// dynamic: a head is ~0.1 ms of work, and a busy machine may stall one thread
-#pragma omp parallel for schedule(dynamic, 1)
-  for (int64_t t = 0; t < tasks; ++t) {
+  const size_t scratch_floats = size_t(e_floats + b_floats + hs * H::BW);
+  // task t: item b = t / nh, head h = t % nh
+  auto head_task = [&](int64_t t) {
     const int64_t b = t / nh, h = t % nh, col = h * hs, row0 = b * N;
-    float* e = wkv_scratch(size_t(e_floats + b_floats + hs * H::BW));
+    float* e = wkv_scratch(scratch_floats);
     float* bonus = e + e_floats;
     float* S = bonus + b_floats;
     const float *r = s.r + row0 * s.ldr + col, *k = s.k + row0 * s.ldk + col;
@@ -102,7 +103,13 @@ void wkv6_impl(const Wkv6Args& s) {
       head.pass(i0, ni, true);
       if (s.bidirectional) head.pass(i0, ni, false);
     }
-  }
+  };
+  // dynamic: a head is ~0.1 ms of work, and a busy machine may stall one thread. Every thread
+  // sizes its scratch before the loop, so no later call allocates whichever heads it gets.
+  detail::parallel_team(tasks > 1, [&](int, int) {
+    wkv_scratch(scratch_floats);
+    detail::team_for_dynamic(tasks, head_task);
+  });
 }
 
 }  // namespace
