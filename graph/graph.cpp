@@ -107,7 +107,7 @@ TId Graph::constant(const std::string& name, std::vector<float> data, int64_t ro
 }
 
 TId Graph::view(TId base, int64_t row_off, int64_t rows, int64_t col_off, int64_t cols) {
-  const Tensor& b = tensors_[base];
+  const Tensor b = tensors_[base];
   require(row_off >= 0 && col_off >= 0 && row_off + rows <= b.rows && col_off + cols <= b.cols,
           "view of '" + b.name + "' out of range");
   Tensor t;
@@ -139,7 +139,7 @@ void Graph::mark_output(TId t) {
 
 TId Graph::linear(TId x, const float* W, int64_t N, const float* bias, k::Act a, TId residual,
                   const std::string& name) {
-  const Tensor& xt = tensors_[x];
+  const Tensor xt = tensors_[x];  // a copy: new_tensor() may move tensors_
   std::string nm = name.empty() ? "linear" : name;
   TId y = new_tensor(nm, xt.rows, N);
   Node& n = add_node(Op::matmul, {x}, y, nm);
@@ -190,7 +190,7 @@ TId Graph::layernorm(TId x, const float* gamma, const float* beta, float eps,
 
 TId Graph::adaln(TId x, TId ss, int64_t rows_per_item, float eps, bool silu,
                  const std::string& name) {
-  const Tensor& xt = tensors_[x];
+  const Tensor xt = tensors_[x];  // a copy: new_tensor() may move tensors_
   std::string nm = name.empty() ? "adaln" : name;
   require(xt.rows % rows_per_item == 0, nm + ": rows not a multiple of rows_per_item");
   require(tensors_[ss].rows == xt.rows / rows_per_item && tensors_[ss].cols == 2 * xt.cols,
@@ -248,7 +248,7 @@ TId Graph::attention(TId q, TId k, TId v, const k::AttnDesc& d, IntSlot kv_valid
 }
 
 TId Graph::interleave(TId a, TId b, int64_t B, int64_t T, const std::string& name) {
-  const Tensor& at = tensors_[a];
+  const Tensor at = tensors_[a];  // a copy: new_tensor() may move tensors_
   require(at.rows == B * T && tensors_[b].rows == B * T && tensors_[b].cols == at.cols,
           "interleave: a, b must be (B*T, C)");
   TId y = new_tensor(name.empty() ? "interleave" : name, 2 * B * T, 2 * at.cols);
@@ -260,7 +260,7 @@ TId Graph::interleave(TId a, TId b, int64_t B, int64_t T, const std::string& nam
 }
 
 TId Graph::split_sum(TId X, int64_t B, int64_t T, const std::string& name) {
-  const Tensor& xt = tensors_[X];
+  const Tensor xt = tensors_[X];  // a copy: new_tensor() may move tensors_
   require(xt.rows == 2 * B * T && xt.cols % 2 == 0, "split_sum: X must be (B*2T, 2C)");
   TId y = new_tensor(name.empty() ? "split_sum" : name, 2 * B * T, xt.cols / 2);
   Node& n = add_node(Op::split_sum, {X}, y, name);
