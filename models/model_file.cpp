@@ -161,41 +161,6 @@ std::map<std::string, std::string> model_metadata(const ModelConfig& c) {
   return {{"format", "timotion"}, {"format_version", "1"}, {"config", config_to_json(c)}};
 }
 
-// bf16 is the top half of a float32.
-float bf16_to_f32(uint16_t h) {
-  uint32_t u = uint32_t(h) << 16;
-  float f;
-  std::memcpy(&f, &u, 4);
-  return f;
-}
-
-// IEEE half: sign, 5-bit exponent (bias 15), 10-bit mantissa; subnormals m·2^-24.
-float f16_to_f32(uint16_t h) {
-  uint32_t sign = uint32_t(h & 0x8000) << 16, e = (h >> 10) & 0x1f, m = h & 0x3ff, u;
-  if (e == 0x1f) {
-    u = sign | 0x7f800000u | (m << 13);  // inf / nan
-  } else if (e != 0) {
-    u = sign | ((e + 112) << 23) | (m << 13);
-  } else if (m == 0) {
-    u = sign;
-  } else {  // subnormal: normalise
-    int s = 0;
-    while (!(m & 0x400)) m <<= 1, ++s;
-    u = sign | uint32_t(113 - s) << 23 | ((m & 0x3ff) << 13);
-  }
-  float f;
-  std::memcpy(&f, &u, 4);
-  return f;
-}
-
-// Round to nearest, ties to even: add 0x7fff plus the lowest kept bit, truncate. NaN stays NaN.
-uint16_t f32_to_bf16(float f) {
-  uint32_t u;
-  std::memcpy(&u, &f, 4);
-  if ((u & 0x7fffffffu) > 0x7f800000u) return uint16_t((u >> 16) | 0x40);
-  return uint16_t((u + 0x7fffu + ((u >> 16) & 1)) >> 16);
-}
-
 std::shared_ptr<const ModelFile> ModelFile::open(const std::string& path) {
   return load(st::File::open(path));
 }

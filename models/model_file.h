@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "graph/safetensors.h"
+#include "kernels/kernels.h"
 #include "models/config.h"
 
 namespace tmo {
@@ -91,9 +92,10 @@ class ModelFile {
 // "note: M has random weights (synthetic preset X): its motion is noise; ..."
 std::string synthetic_notice(const ModelFile& m);
 
-// Float conversions used by the loader (exact; round-to-nearest-even for float -> bf16).
-float bf16_to_f32(uint16_t h);
-float f16_to_f32(uint16_t h);
-uint16_t f32_to_bf16(float f);
+// Float conversions used by the loader: the kernels' (exact; round-to-nearest-even for
+// float -> bf16), one definition for the whole engine.
+using k::bf16_to_f32;
+using k::f16_to_f32;
+using k::f32_to_bf16;
 
 }  // namespace tmo
