@@ -26,6 +26,11 @@ set(TIMOTION_WARNINGS -Wall -Wextra -Wno-unused-parameter)
 if(TIMOTION_WERROR)
   list(APPEND TIMOTION_WARNINGS -Werror)
 endif()
+# GCC 12 reports false "may be used uninitialized" warnings inside libstdc++ (std::regex,
+# std::function) once sanitizer instrumentation changes inlining; not in the Release build.
+if(TIMOTION_SANITIZE OR CMAKE_CXX_FLAGS MATCHES "-fsanitize")
+  list(APPEND TIMOTION_WARNINGS -Wno-maybe-uninitialized)
+endif()
 if(TIMOTION_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
