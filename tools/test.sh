@@ -43,5 +43,13 @@ if [ "${TIMOTION_SKIP_FUZZ:-0}" != 1 ]; then
     echo "== fuzzing skipped: clang++ is absent (tools/install-deps.sh --fuzz installs it)"
   fi
 fi
+# Microbenchmarks in CI (a use of the design card): a short pass, printed, not judged — speed
+# targets are read from a quiet machine (README, Performance), never asserted in tests.
+if [ "${TIMOTION_SKIP_BENCH:-0}" != 1 ]; then
+  echo "== microbenchmarks (short pass: rates on this machine, not pass/fail)"
+  build/bin/timotion-microbench --benchmark_min_time=0.05 \
+    --benchmark_filter='peak_fma|matmul_(f32|bf16|onednn_f32)/840/1024/3072|matmul_(f32|bf16)/840/2048/1024|attention|layernorm|adaln|isa:2|BM_interleave/2|BM_dwconv_causal/2' \
+    || rc=1
+fi
 echo "== test.sh finished in $(( $(date +%s) - start )) s, $([ $rc = 0 ] && echo PASSED || echo FAILED)"
 exit $rc
