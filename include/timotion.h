@@ -57,12 +57,13 @@ typedef enum tm_precision {
 } tm_precision;
 
 typedef struct tm_options {
-  int threads;            /* OpenMP threads per call; 0: OpenMP's default (all cores) */
-  tm_precision precision; /* fixed when the context is opened */
-  int max_frames;         /* frames per motion accepted by tm_generate, 1 to 1000 */
-  int steps;              /* DDIM steps (the official "ddimK" schedule) */
-  float cfg;              /* classifier-free guidance weight; < 0: the model's default (3.5) */
-  float eta;              /* DDIM eta, >= 0 (0: deterministic given the seed) */
+  int threads;    /* OpenMP threads per call; 0: OpenMP's default (all cores) */
+  int precision;  /* a tm_precision; fixed when the context is opened (an int, so any
+                   * value a caller stores is checked, not undefined behaviour) */
+  int max_frames; /* frames per motion accepted by tm_generate, 1 to 1000 */
+  int steps;      /* DDIM steps (the official "ddimK" schedule) */
+  float cfg;      /* classifier-free guidance weight; < 0: the model's default (3.5) */
+  float eta;      /* DDIM eta, >= 0 (0: deterministic given the seed) */
 } tm_options;
 
 /* threads 0, fp32, max_frames 1000, steps 50, cfg -1 (the model's), eta 0. */

@@ -1,7 +1,6 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <fstream>
 #include <memory>
@@ -267,20 +266,12 @@ TEST(Tokenizer, ClipMergesText) {
   EXPECT_EQ(std::count(m.begin(), m.end(), '\n'), 48893);
 }
 
-TEST(Tokenizer, EncodingTakesMicroseconds) {
+// Encoding keeps no state between calls (no timing here: speed lives in benchmarks).
+TEST(Tokenizer, RepeatedEncodingIsStable) {
   REQUIRE_CLIP();
   const std::string t = "the first person walks forward and the second person follows closely";
   auto ids = tok->encode(t);
-  const int reps = 2000;
-  auto t0 = std::chrono::steady_clock::now();
-  size_t sum = 0;
-  for (int i = 0; i < reps; ++i) sum += tok->encode(t).size();
-  double us =
-      std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count() /
-      reps;
-  EXPECT_EQ(sum, reps * ids.size());
-  std::printf("encode: %.2f us per prompt of %zu tokens\n", us, ids.size());
-  EXPECT_LT(us, 1000.0);  // generous: sanitizer builds and a loaded machine
+  for (int i = 0; i < 100; ++i) ASSERT_EQ(tok->encode(t), ids);
 }
 
 // Optional: html.unescape and str.lower of Python itself on tricky strings.
