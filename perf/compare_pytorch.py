@@ -46,6 +46,11 @@ def build_model(name, seed, clip_layers):
                lpa_first_norms=[[i > 0] for i in range(p["layers"])] if p["lpa"] else None)
     model = ref.build(cfg)
     ref.randomize(model, seed, used_ids=[49406, 49407])
+    # Random weights make x0 = net(x) grow with |x| (gain > 1), so 50 DDIM steps would overflow
+    # (a trained model's x0 stays bounded by itself): a small output layer keeps the sample
+    # finite, so the two outputs can be compared. It changes no cost.
+    with torch.no_grad():
+        model.decoder.net.out.linear.weight.mul_(0.002)
     return model
 
 
