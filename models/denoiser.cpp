@@ -42,13 +42,20 @@ struct Ctx {
 };
 
 // LPA's local branch on one person: ResConv1DBlock(s) of official-models.md.
-//   u = a (padded frames zeroed); h = [AdaLN + SiLU (blocks i > 0)] u; h = conv3(h);
-//   h = AdaLN + SiLU (h); h = conv1(h) + u
+//   u = a (padded frames zeroed); h = [AdaLN + SiLU (blocks i > 0), padded frames zeroed] u;
+//   h = conv3(h); h = AdaLN + SiLU (h); h = conv1(h) + u
+// The second zeroing is ours: AdaLN + SiLU turns zero frames into silu(shift), which the k=3
+// convolution would carry into the last valid frame. With it, every pair of a mixed-length
+// batch sees true zero padding, as when run alone; with all frames valid (inference) it is a
+// no-op, so the official numbers are unchanged.
 g::TId lpa_local(Ctx& x, const std::string& p, int block, g::TId a, g::TId ss1, g::TId ss2) {
   const int64_t C = x.c.latent_dim;
   g::TId u = x.G.zero_padded(a, x.B, x.T, g::IntSlot::valid, p + "zero_padded");
   g::TId h = u;
-  if (block > 0) h = x.G.adaln(u, ss1, x.T, kAdaEps, true, p + "norm1");
+  if (block > 0) {
+    h = x.G.adaln(u, ss1, x.T, kAdaEps, true, p + "norm1");
+    h = x.G.zero_padded(h, x.B, x.T, g::IntSlot::valid, p + "norm1.zero_padded");
+  }
   h = x.G.conv1d(h, x.B, x.T, x.w(p + "conv1.weight"), C, 3, 1, x.w(p + "conv1.bias"), k::Act::none,
                  -1, p + "conv1");
   h = x.G.adaln(h, ss2, x.T, kAdaEps, true, p + "norm2");

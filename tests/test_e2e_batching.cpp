@@ -1,11 +1,9 @@
-// Pairs of different lengths share a batch (key padding): each pair's prediction equals the
-// same pair run alone at its own length.
+// Pairs of different lengths share a batch (key padding, LPA's zeroing of padded frames):
+// each pair's prediction equals the same pair run alone at its own length.
 //
-// Not for LPA: the official semantics zero the padded frames of LPA's input, but blocks i > 0
-// then apply AdaLN + SiLU before the k=3 convolution, which turns those zeros into
-// silu(shift) and lets them reach the last valid frame; a pair run alone sees true zero
-// padding there. So an LPA model's padded batch is the official computation, not the
-// one-by-one one (LpaPaddingFollowsTheOfficialMasking checks the first block, where the two agree).
+// For LPA this needs the padded frames zeroed again after blocks i > 0's AdaLN + SiLU, right
+// before the k=3 convolution (models/denoiser.cpp, lpa_local): without it those frames become
+// silu(shift) and reach the last valid frame (this test then fails for "tiny-transformer").
 #include <cstring>
 #include <random>
 
@@ -58,14 +56,15 @@ TEST_P(Batching, MixedLengthsEqualOneByOne) {
   expect_mixed_equals_one_by_one(ModelFile::from_memory(make_synthetic(GetParam(), 3), GetParam()));
 }
 
-TEST(Batching, LpaPaddingFollowsTheOfficialMasking) {
+TEST(Batching, LpaBlockZeroMatchesWithoutTheSecondZeroing) {
   ModelConfig c = preset_config("tiny-transformer");
   c.num_layers = 1;  // block 0 has no norm1: zeroed padded frames are the conv's zero padding
   expect_mixed_equals_one_by_one(ModelFile::from_memory(make_synthetic(c, 3, {}), "lpa-1-block"));
 }
 
 INSTANTIATE_TEST_SUITE_P(Presets, Batching,
-                         ::testing::Values("tiny-transformer-nolpa", "tiny-intergen"),
+                         ::testing::Values("tiny-transformer", "tiny-transformer-nolpa",
+                                           "tiny-intergen"),
                          [](const auto& i) {
                            std::string s = i.param;
                            for (char& c : s)
