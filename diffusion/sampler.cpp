@@ -1,5 +1,6 @@
 #include "diffusion/sampler.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -11,7 +12,13 @@ namespace tmo::diff {
 Sampler::Sampler(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T, int steps, bool cfg,
                  const g::CompileOptions& opt)
     : sched_(make_ddim_schedule(steps)), B_(B), T_(T), cfg_(cfg) {
-  net_ = std::make_unique<Denoiser>(std::move(model), cfg ? 2 * B : B, T, opt);
+  // The embeddings of up to 128 network rows' worth of steps are computed together (about
+  // 30 MB of AdaLN projections for InterGen at batch 2, 50 steps).
+  const int64_t nb = cfg ? 2 * B : B;
+  const int64_t embed_steps = std::clamp<int64_t>(128 / nb, 1, std::max(steps, 1));
+  net_ = std::make_unique<Denoiser>(std::move(model), nb, T, opt, embed_steps);
+  // in call order: sample() walks the schedule from its last (noisiest) step down
+  net_->set_schedule(std::vector<int32_t>(sched_.steps.rbegin(), sched_.steps.rend()));
   F_ = net_->motion_dim();
   x_.resize(size_t(B_ * T_ * F_));
   x0_.resize(x_.size());

@@ -1,5 +1,6 @@
 #include "models/denoiser.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -32,12 +33,18 @@ struct Ctx {
   const ModelFile& m;
   const ModelConfig& c;
   int64_t B, T;
-  g::TId semb;  // SiLU(emb), (B, C)
+  std::vector<AdaProjection>& ada;  // Linear(SiLU(emb)) of every AdaLN, made by the embedding
   const float* w(const std::string& name) const { return m.f32("decoder.net." + name); }
-  // Linear(SiLU(emb)) of an AdaLN: (B, 2 * width) = [scale | shift]
+  // [scale | shift] of an AdaLN, (B, 2 * width): an input the embedding program fills.
   g::TId ada_ss(const std::string& p, int64_t width) const {
-    return G.linear(semb, w(p + "emb_layers.1.weight"), 2 * width, w(p + "emb_layers.1.bias"),
-                    k::Act::none, -1, p + "ss");
+    AdaProjection a;
+    a.name = p + "ss";
+    a.W = w(p + "emb_layers.1.weight");
+    a.bias = w(p + "emb_layers.1.bias");
+    a.n = 2 * width;
+    a.in = G.input(a.name, B, a.n);
+    ada.push_back(a);
+    return a.in;
   }
 };
 
@@ -201,10 +208,10 @@ g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, int64_t rows_per_
 //   X = interleave(a, b); h1 = mixer(X) (residual inside)
 //   LPA: g = split_sum(h1); l = local(a), local(b); f = linear(cat(g, l)); Y = interleave(f)
 //   out = Y + FFN(AdaLN(Y)); (a', b') = split_sum(out)
-void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
+void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b) {
   const ModelFile& m = *model_;
   const ModelConfig& c = m.config();
-  Ctx x{G, m, c, B_, T_, semb};
+  Ctx x{G, m, c, B_, T_, ada_};
   const int64_t C = C_, BT = B_ * T_;
   for (int64_t i = 0; i < c.num_layers; ++i) {
     const std::string p = "blocks." + std::to_string(i) + ".";
@@ -244,10 +251,10 @@ void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
 // InterGen block (separate modeling), weights shared by both persons:
 //   h1 = x + SA(AdaLN(x)); h2 = h1 + CA(AdaLN(h1), AdaLN_xf(y)); out = h2 + FFN(AdaLN(h2))
 //   a' = block(a, b), b' = block(b, a)
-void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
+void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b) {
   const ModelFile& m = *model_;
   const ModelConfig& c = m.config();
-  Ctx x{G, m, c, B_, T_, semb};
+  Ctx x{G, m, c, B_, T_, ada_};
   const int64_t C = C_, BT = B_ * T_;
   k::AttnDesc d;
   d.B = B_;
@@ -300,27 +307,18 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
 }
 
 Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
-                   const g::CompileOptions& opt)
-    : model_(std::move(model)), B_(B), T_(T) {
+                   const g::CompileOptions& opt, int64_t embed_steps)
+    : model_(std::move(model)), B_(B), T_(T), Kc_(embed_steps) {
   const ModelFile& m = *model_;
   const ModelConfig& c = m.config();
   C_ = c.latent_dim;
   P_ = c.motion_dim;
   if (T < 1 || T > c.max_len) throw Error("frames must be 1 to " + std::to_string(c.max_len));
+  if (B < 1 || Kc_ < 1) throw Error("batch and embed_steps must be at least 1");
   const int64_t C = C_, BT = B_ * T_;
   auto w = [&](const std::string& n) { return m.f32("decoder.net." + n); };
   auto G = std::make_shared<g::Graph>();
   x_ = G->input("x", BT, 2 * P_);
-  temb_ = G->input("pe[t]", B_, C);
-  cond_ = G->input("cond", B_, c.clip_width);
-  // emb = time_embed(pe[t]) + text_embed(cond)
-  g::TId te = G->linear(temb_, w("embed_timestep.time_embed.0.weight"), C,
-                        w("embed_timestep.time_embed.0.bias"), k::Act::silu, -1, "time_embed.0");
-  te = G->linear(te, w("embed_timestep.time_embed.2.weight"), C,
-                 w("embed_timestep.time_embed.2.bias"), k::Act::none, -1, "time_embed.2");
-  g::TId emb = G->linear(cond_, w("text_embed.weight"), C, w("text_embed.bias"), k::Act::none, te,
-                         "text_embed");
-  g::TId semb = G->act(emb, k::Act::silu, "silu(emb)");
   // a = motion_embed(x[..., :262]) + pe[:T], b likewise (shared weights)
   pe_ = w("sequence_pos_encoder.pe");
   std::vector<float> pe(static_cast<size_t>(BT * C));
@@ -332,9 +330,9 @@ Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
   g::TId b = G->linear(G->view(x_, 0, BT, P_, P_), w("motion_embed.weight"), C,
                        w("motion_embed.bias"), k::Act::none, pet, "motion_embed.b");
   if (c.arch == "intergen")
-    build_intergen(*G, a, b, semb);
+    build_intergen(*G, a, b);
   else
-    build_timotion(*G, a, b, semb);
+    build_timotion(*G, a, b);
   out_a_ =
       G->linear(a, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.a");
   out_b_ =
@@ -343,20 +341,87 @@ Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
   G->mark_output(out_b_);
   pe_ = w("embed_timestep.sequence_pos_encoder.pe");
   prog_ = std::make_unique<g::Program>(G, opt);
+  build_embedding(opt);
   valid_.assign(size_t(B_), int32_t(T_));
   valid2_.assign(size_t(B_), int32_t(2 * T_));
   set_lengths(nullptr);
+  cond_.assign(size_t(B_ * c.clip_width), 0.f);
+  emb_cond_ = cond_;
+  t_.assign(size_t(B_), 0);
+  slot_t_.assign(size_t(Kc_ * B_), -1);
+}
+
+// The embedding program, for R = embed_steps * B rows (slot k = rows [kB, (k+1)B)):
+//   emb = time_embed(pe[t]) + text_embed(cond); ss_i = Linear_i(SiLU(emb)) for every AdaLN.
+void Denoiser::build_embedding(const g::CompileOptions& opt) {
+  const ModelFile& m = *model_;
+  const int64_t C = C_, R = Kc_ * B_;
+  auto w = [&](const std::string& n) { return m.f32("decoder.net." + n); };
+  auto E = std::make_shared<g::Graph>();
+  e_temb_ = E->input("pe[t]", R, C);
+  e_cond_ = E->input("cond", R, m.config().clip_width);
+  g::TId te = E->linear(e_temb_, w("embed_timestep.time_embed.0.weight"), C,
+                        w("embed_timestep.time_embed.0.bias"), k::Act::silu, -1, "time_embed.0");
+  te = E->linear(te, w("embed_timestep.time_embed.2.weight"), C,
+                 w("embed_timestep.time_embed.2.bias"), k::Act::none, -1, "time_embed.2");
+  g::TId emb = E->linear(e_cond_, w("text_embed.weight"), C, w("text_embed.bias"), k::Act::none, te,
+                         "text_embed");
+  g::TId semb = E->act(emb, k::Act::silu, "silu(emb)");
+  for (AdaProjection& a : ada_) {
+    a.out = E->linear(semb, a.W, a.n, a.bias, k::Act::none, -1, a.name);
+    E->mark_output(a.out);
+  }
+  emb_prog_ = std::make_unique<g::Program>(E, opt);
+  std::memset(emb_prog_->data(e_temb_), 0, sizeof(float) * size_t(R * C));
+  std::memset(emb_prog_->data(e_cond_), 0, sizeof(float) * size_t(R * m.config().clip_width));
 }
 
 float* Denoiser::x() { return prog_->data(x_); }
-float* Denoiser::cond() { return prog_->data(cond_); }
+float* Denoiser::cond() { return cond_.data(); }
 
 void Denoiser::set_timesteps(const int32_t* t) {
-  float* dst = prog_->data(temb_);
   for (int64_t b = 0; b < B_; ++b) {
     if (t[b] < 0 || t[b] >= model_->config().max_len) throw Error("timestep out of range");
-    std::memcpy(dst + b * C_, pe_ + int64_t(t[b]) * C_, sizeof(float) * C_);
+    t_[size_t(b)] = t[b];
   }
+}
+
+void Denoiser::set_schedule(const std::vector<int32_t>& steps) {
+  for (int32_t t : steps)
+    if (t < 0 || t >= model_->config().max_len) throw Error("timestep out of range");
+  sched_ = steps;
+}
+
+// The table slot holding the current t for every row, made from the current cond; -1 if none.
+int64_t Denoiser::find_slot() const {
+  if (std::memcmp(cond_.data(), emb_cond_.data(), sizeof(float) * cond_.size()) != 0) return -1;
+  for (int64_t k = 0; k < Kc_; ++k)
+    if (std::equal(t_.begin(), t_.end(), slot_t_.begin() + k * B_)) return k;
+  return -1;
+}
+
+// Runs the embedding program: slot 0 for the current t, and — when every row has the same t
+// and it is in the schedule — slots 1.. for the schedule's next steps.
+void Denoiser::fill_embeddings() {
+  const int64_t C = C_, W = model_->config().clip_width;
+  std::fill(slot_t_.begin(), slot_t_.end(), -1);
+  std::copy(t_.begin(), t_.end(), slot_t_.begin());
+  const bool same_t = std::all_of(t_.begin(), t_.end(), [&](int32_t v) { return v == t_[0]; });
+  auto it = same_t ? std::find(sched_.begin(), sched_.end(), t_[0]) : sched_.end();
+  for (int64_t k = 1; k < Kc_ && it != sched_.end() && it + k < sched_.end(); ++k)
+    std::fill(slot_t_.begin() + k * B_, slot_t_.begin() + (k + 1) * B_, *(it + k));
+  float* pe = emb_prog_->data(e_temb_);
+  float* cd = emb_prog_->data(e_cond_);
+  for (int64_t k = 0; k < Kc_; ++k) {
+    if (slot_t_[size_t(k * B_)] < 0) continue;  // unused slot: left as it was (finite)
+    for (int64_t b = 0; b < B_; ++b)
+      std::memcpy(pe + (k * B_ + b) * C, pe_ + int64_t(slot_t_[size_t(k * B_ + b)]) * C,
+                  sizeof(float) * C);
+    std::memcpy(cd + k * B_ * W, cond_.data(), sizeof(float) * size_t(B_ * W));
+  }
+  emb_cond_ = cond_;  // same size: no allocation
+  emb_prog_->run();
+  ++emb_runs_;
 }
 
 void Denoiser::set_lengths(const int32_t* valid) {
@@ -376,7 +441,17 @@ void Denoiser::set_lengths(const int32_t* valid) {
   prog_->set_ints(g::IntSlot::valid_rows2, valid2_.data(), valid2_.size());
 }
 
-void Denoiser::run() { prog_->run(); }
+void Denoiser::run() {
+  int64_t k = find_slot();
+  if (k < 0) {
+    fill_embeddings();
+    k = 0;
+  }
+  for (const AdaProjection& a : ada_)
+    std::memcpy(prog_->data(a.in), emb_prog_->data(a.out) + k * B_ * a.n,
+                sizeof(float) * size_t(B_ * a.n));
+  prog_->run();
+}
 
 const float* Denoiser::out(int p) { return prog_->data(p ? out_b_ : out_a_); }
 

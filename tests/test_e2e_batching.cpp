@@ -84,3 +84,45 @@ TEST(Batching, ScanMixersRefusePadding) {
 }
 
 }  // namespace
+
+// The embedding table (AdaLN projections of several steps computed together) gives the same
+// predictions as computing them at every call: through the schedule in order, a timestep
+// outside it, a changed condition, rows with different t.
+TEST(EmbeddingTable, EqualsComputingEveryCall) {
+  for (const char* p : {"tiny-transformer", "tiny-intergen"}) {
+    auto m = ModelFile::from_memory(make_synthetic(p, 4), p);
+    const int64_t T = 12, F = 524, W = 768;
+    Denoiser every(m, 2, T), table(m, 2, T, {}, 3);
+    const std::vector<int32_t> sched = {900, 700, 500, 300, 100};
+    table.set_schedule(sched);
+    std::vector<float> x = rnd(size_t(2 * T * F), 5), cond = rnd(size_t(2 * W), 6);
+    struct Call {
+      int32_t t0, t1;
+      bool new_cond;
+    };
+    const Call calls[] = {{900, 900, false}, {700, 700, false}, {500, 500, false},
+                          {300, 300, false}, {42, 42, false},   {100, 100, false},
+                          {300, 300, true},  {300, 600, false}, {100, 100, false}};
+    int i = 0;
+    for (const Call& c : calls) {
+      if (c.new_cond) cond = rnd(cond.size(), uint32_t(100 + i));
+      const int32_t ts[2] = {c.t0, c.t1};
+      std::vector<float> y[2];
+      int j = 0;
+      for (Denoiser* d : {&every, &table}) {
+        std::memcpy(d->x(), x.data(), x.size() * 4);
+        std::memcpy(d->cond(), cond.data(), cond.size() * 4);
+        d->set_timesteps(ts);
+        d->run();
+        y[j].resize(x.size());
+        d->read(y[j++].data());
+      }
+      EXPECT_EQ(y[0], y[1]) << p << " call " << i << " (t " << c.t0 << ", " << c.t1 << ")";
+      ++i;
+    }
+    // 900..500 in one run, 300 and 100 in a second, 42 alone, 100 again (after 42 the table
+    // holds 42 only), the new cond, then (300, 600) alone, then 100: one run each
+    EXPECT_EQ(table.embed_runs(), 7) << p;
+    EXPECT_EQ(every.embed_runs(), 9) << p;
+  }
+}

@@ -56,12 +56,16 @@ void add_bench(CLI::App& app) {
     diff::Rng rng(1);
     rng.normal(cond.data(), W);
     rng.normal(x.data(), int64_t(x.size()));
-    // one network call (after a warm-up call)
-    s.predict_x0(x.data(), 500, 3.5, out.data());
+    // one network call as the sampler makes it (after a warm-up call that also fills the
+    // embedding table for this step)
+    const int32_t tmid = s.schedule().steps[s.schedule().steps.size() / 2];
+    s.predict_x0(x.data(), tmid, 3.5, out.data());
     t0 = now_s();
-    s.predict_x0(x.data(), 500, 3.5, out.data());
+    s.predict_x0(x.data(), tmid, 3.5, out.data());
     double call_s = now_s() - t0;
     s.net().program().reset_stats();
+    s.net().embed_program().reset_stats();
+    const int64_t runs0 = s.net().embed_runs();
     diff::SampleOptions so;
     so.progress = [](int, int) { return true; };
     alloc::reset();
@@ -71,13 +75,15 @@ void add_bench(CLI::App& app) {
     double sample_s = now_s() - t0;
     alloc::enable(false);
     uint64_t allocs = alloc::count();
-    double flops = s.net().program().flops_per_run() * steps;
+    const int64_t embed_runs = s.net().embed_runs() - runs0;
+    double flops = s.net().program().flops_per_run() * steps +
+                   s.net().embed_program().flops_per_run() * double(embed_runs);
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
     const long long rss = (long long)ru.ru_maxrss * 1024;
     const int nthreads = omp_get_max_threads();
     const std::string src = model.empty() ? "preset:" + preset : model;
-    if (profile) print_profile(s.net().program(), sample_s, steps);
+    if (profile) print_profile({&s.net().program(), &s.net().embed_program()}, sample_s, steps);
     if (json) {
       std::printf(
           "{\"model\": \"%s\", \"arch\": \"%s\", \"mixer\": \"%s\", \"seconds_per_sample\": %.4f, "

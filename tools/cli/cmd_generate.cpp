@@ -134,7 +134,7 @@ void run_sampler(const GenArgs& a, std::shared_ptr<const ModelFile> m,
   double el = now() - t0;
   std::fprintf(stderr, "%s: %lld x %lld frames, %d steps, cfg %.2f in %.2f s\n", title.c_str(),
                (long long)B, (long long)T, a.steps, cfg, el);
-  if (a.profile) print_profile(s.net().program(), el, a.steps);
+  if (a.profile) print_profile({&s.net().program(), &s.net().embed_program()}, el, a.steps);
   x = std::move(out);
 }
 

@@ -141,28 +141,33 @@ Progress::~Progress() {
   if (drawn_) std::fprintf(stderr, "\n");
 }
 
-void print_profile(const g::Program& p, double total_seconds, int runs) {
+// Time per op kind; ops of the embedding program (the second) are listed as "op (embedding)".
+void print_profile(std::initializer_list<const g::Program*> progs, double total_seconds, int runs) {
   struct Row {
     double s = 0, flops = 0;
     int64_t calls = 0;
   };
   std::map<std::string, Row> by_op;
   double sum = 0;
-  for (const auto& st : p.stats()) {
-    if (!st.calls) continue;
-    Row& r = by_op[g::op_name(st.op)];
-    r.s += st.seconds;
-    r.calls += st.calls;
-    r.flops += st.flops * double(st.calls);
-    sum += st.seconds;
+  int pi = 0;
+  for (const g::Program* p : progs) {
+    for (const auto& st : p->stats()) {
+      if (!st.calls) continue;
+      Row& r = by_op[std::string(g::op_name(st.op)) + (pi ? " (embedding)" : "")];
+      r.s += st.seconds;
+      r.calls += st.calls;
+      r.flops += st.flops * double(st.calls);
+      sum += st.seconds;
+    }
+    ++pi;
   }
   std::vector<std::pair<std::string, Row>> rows(by_op.begin(), by_op.end());
   std::sort(rows.begin(), rows.end(), [](auto& a, auto& b) { return a.second.s > b.second.s; });
   std::fprintf(stderr, "\nprofile: %d network runs, %.3f s in nodes of %.3f s total\n", runs, sum,
                total_seconds);
-  std::fprintf(stderr, "%-14s %8s %10s %10s %10s\n", "op", "share", "seconds", "calls", "GFLOP/s");
+  std::fprintf(stderr, "%-22s %8s %10s %10s %10s\n", "op", "share", "seconds", "calls", "GFLOP/s");
   for (auto& [name, r] : rows)
-    std::fprintf(stderr, "%-14s %7.1f%% %10.3f %10lld %10.1f\n", name.c_str(),
+    std::fprintf(stderr, "%-22s %7.1f%% %10.3f %10lld %10.1f\n", name.c_str(),
                  sum > 0 ? 100 * r.s / sum : 0.0, r.s, (long long)r.calls,
                  r.s > 0 ? r.flops / r.s * 1e-9 : 0.0);
 }

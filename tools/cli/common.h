@@ -1,6 +1,7 @@
 // What the subcommands share: loading a model (or the embedded default), reading and checking
 // .npy inputs, threads and precision, the progress bar and the profile table.
 #pragma once
+#include <initializer_list>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -51,6 +52,7 @@ class Progress {
   bool drawn_ = false;
 };
 
-void print_profile(const g::Program& p, double total_seconds, int runs);
+// Per-op time table of the network and embedding programs (stderr).
+void print_profile(std::initializer_list<const g::Program*> progs, double total_seconds, int runs);
 
 }  // namespace tmo::cli
