@@ -135,6 +135,9 @@ void interleave(const float* a, int64_t lda, const float* b, int64_t ldb, float*
 // X contiguous (B, 2T, 2C); outputs (B, T, C) with leading dims lda / ldb.
 void split_sum(const float* X, float* a, int64_t lda, float* b, int64_t ldb, int64_t B, int64_t T,
                int64_t C);
+// Both at once, as one TIMotion block's output becomes the next block's input:
+//   Y = interleave(split_sum(X)), X and Y contiguous (B, 2T, 2C), distinct arrays.
+void split_sum_interleave(const float* X, float* Y, int64_t B, int64_t T, int64_t C);
 // Zero rows t >= valid[b] of (B, T, C) (LPA zeroes padded frames). valid null = no-op.
 void zero_padded(float* x, int64_t ld, int64_t B, int64_t T, int64_t C, const int32_t* valid);
 

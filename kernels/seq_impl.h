@@ -13,6 +13,7 @@ struct SplitSumArgs {
   const float* X;
   float *a, *b;
   int64_t lda, ldb, B, T, C;
+  float* Y = nullptr;  // set: write interleave(a', b') to Y instead of a', b'
 };
 struct DwconvArgs {
   const float* x;

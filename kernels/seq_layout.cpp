@@ -46,6 +46,13 @@ void split_sum(const float* X, float* a, int64_t lda, float* b, int64_t ldb, int
   TMO_SEQ_DISPATCH(split_sum, s)
 }
 
+void split_sum_interleave(const float* X, float* Y, int64_t B, int64_t T, int64_t C) {
+  check_dims("split_sum_interleave", B, T, C);
+  if (X == Y) throw Error("split_sum_interleave: X and Y must not be the same array");
+  seq::SplitSumArgs s{X, nullptr, nullptr, 0, 0, B, T, C, Y};
+  TMO_SEQ_DISPATCH(split_sum, s)
+}
+
 // x[b, t, :] = 0 for t >= valid[b]
 void zero_padded(float* x, int64_t ld, int64_t B, int64_t T, int64_t C, const int32_t* valid) {
   check_dims("zero_padded", B, T, C);

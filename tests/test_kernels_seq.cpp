@@ -103,6 +103,27 @@ TEST(KernelsSeq, InterleaveAndSplitSum) {
       }
 }
 
+// The fused form equals split_sum then interleave, bit for bit (the same additions).
+TEST(KernelsSeq, SplitSumInterleave) {
+  for (int64_t B : {1, 2})
+    for (int64_t T : {1, 2, 37})
+      for (int64_t C : {1, 7, 33, 100}) {
+        const auto X = rand_vec(size_t(B * 2 * T * 2 * C));
+        std::vector<float> a(size_t(B * T * C)), b(a.size()), want(X.size());
+        test::ref_split_sum(X.data(), a.data(), C, b.data(), C, B, T, C);
+        test::ref_interleave(a.data(), C, b.data(), C, want.data(), B, T, C);
+        const std::string what =
+            "B " + std::to_string(B) + " T " + std::to_string(T) + " C " + std::to_string(C);
+        for_each_config([&] {
+          std::vector<float> got(X.size(), NAN);
+          k::split_sum_interleave(X.data(), got.data(), B, T, C);
+          EXPECT_EQ(std::memcmp(got.data(), want.data(), want.size() * 4), 0) << what;
+        });
+      }
+  std::vector<float> X(16);
+  EXPECT_THROW(k::split_sum_interleave(X.data(), X.data(), 1, 2, 2), Error);
+}
+
 TEST(KernelsSeq, ZeroPadded) {
   const int64_t B = 3, T = 37, C = 33, ld = 40;
   const int32_t valid[B] = {0, 5, 40};
