@@ -33,6 +33,8 @@ const char* op_name(Op op) {
       return "interleave";
     case Op::split_sum:
       return "split_sum";
+    case Op::split_sum_interleave:
+      return "split_sum_interleave";
     case Op::zero_padded:
       return "zero_padded";
     case Op::conv1d:

@@ -24,28 +24,29 @@ namespace tmo::g {
 using TId = int;
 
 enum class Op : uint8_t {
-  matmul,       // y = x W^T (+bias, act, +residual when fused)         [rows, N]
-  add_row,      // y = x + v (v a weight vector of cols)
-  act,          // y = act(x)
-  add,          // y = alpha*a + beta*b
-  layernorm,    // y = LN(x) (gamma/beta optional)
-  modulate,     // y = x * (1 + scale[item]) + shift[item]
-  adaln,        // fused layernorm(no affine) + modulate (+ silu)
-  groupnorm,    // per-row GroupNorm, affine
-  mul_act,      // y = x * act(g)
-  mul_col,      // y = a + b * v[c]   (v a weight vector; RWKV's lerps)
-  attention,    // multi-head attention over q, k, v views
-  interleave,   // X (B, 2T, 2C) from a, b
-  split_sum,    // a', b' from X, written as one (2*B*T, C) tensor: a' rows then b' rows
-  zero_padded,  // rows t >= valid of each item set to 0 (in place copy)
-  conv1d,       // time convolution, kernel 1 or 3
-  dwconv,       // depthwise causal conv (Mamba)
-  token_shift,  // RWKV token shift
-  wkv6,         // RWKV-6 WKV
-  scan,         // Mamba selective scan
-  gather,       // y[r] = table[ids[r]] (token embedding)
-  pick_rows,    // y[b] = x[b * N + idx[b]]
-  copy,         // y = x (strided copy)
+  matmul,                // y = x W^T (+bias, act, +residual when fused)         [rows, N]
+  add_row,               // y = x + v (v a weight vector of cols)
+  act,                   // y = act(x)
+  add,                   // y = alpha*a + beta*b
+  layernorm,             // y = LN(x) (gamma/beta optional)
+  modulate,              // y = x * (1 + scale[item]) + shift[item]
+  adaln,                 // fused layernorm(no affine) + modulate (+ silu)
+  groupnorm,             // per-row GroupNorm, affine
+  mul_act,               // y = x * act(g)
+  mul_col,               // y = a + b * v[c]   (v a weight vector; RWKV's lerps)
+  attention,             // multi-head attention over q, k, v views
+  interleave,            // X (B, 2T, 2C) from a, b
+  split_sum,             // a', b' from X, written as one (2*B*T, C) tensor: a' rows then b' rows
+  split_sum_interleave,  // interleave(split_sum(X)) (made by fusion only)
+  zero_padded,           // rows t >= valid of each item set to 0 (in place copy)
+  conv1d,                // time convolution, kernel 1 or 3
+  dwconv,                // depthwise causal conv (Mamba)
+  token_shift,           // RWKV token shift
+  wkv6,                  // RWKV-6 WKV
+  scan,                  // Mamba selective scan
+  gather,                // y[r] = table[ids[r]] (token embedding)
+  pick_rows,             // y[b] = x[b * N + idx[b]]
+  copy,                  // y = x (strided copy)
 };
 const char* op_name(Op op);
 
@@ -205,6 +206,7 @@ class Program {
  private:
   struct Kern;
   void fuse();
+  void fuse_split_interleave();
   void plan();
   float* ptr(TId t);
   std::shared_ptr<Graph> g_;

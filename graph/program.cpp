@@ -107,6 +107,10 @@ double Program::flops_per_run() const {
 // Pass 1: matmul -> add_row (bias) -> act -> add (residual) becomes one matmul with a fused
 //         epilogue, when each intermediate has one consumer and is not an output.
 // Pass 2: layernorm (no affine) -> modulate -> act(silu) becomes adaln.
+// Pass 3: split_sum -> interleave (one TIMotion block's output to the next one's input)
+//         becomes split_sum_interleave, X' = interleave(split_sum(X)) in one pass; a' and b'
+//         are no longer stored: every other view of them becomes a view of X' with twice its
+//         row stride (a'[j] = X'[2j, :C], b'[j] = X'[2j, C:]).
 void Program::fuse() {
   auto& nodes = g_->nodes_;
   auto& ts = g_->tensors_;
@@ -185,6 +189,58 @@ void Program::fuse() {
         recount();
       }
     }
+  }
+  fuse_split_interleave();
+}
+
+void Program::fuse_split_interleave() {
+  auto& nodes = g_->nodes_;
+  auto& ts = g_->tensors_;
+  std::vector<int> producer(ts.size(), -1);
+  for (size_t i = 0; i < nodes.size(); ++i)
+    if (!nodes[i].dead) producer[nodes[i].out] = int(i);
+  for (size_t ii = 0; ii < nodes.size(); ++ii) {
+    Node& I = nodes[ii];
+    if (I.dead || I.op != Op::interleave) continue;
+    const Tensor &va = ts[I.in[0]], &vb = ts[I.in[1]];
+    if (va.kind != Kind::view || vb.kind != Kind::view || va.base != vb.base) continue;
+    const TId ab = va.base;
+    const int si = producer[ab];
+    if (si < 0 || nodes[si].op != Op::split_sum || ts[ab].is_output) continue;
+    const Node& S = nodes[si];
+    const int64_t BT = S.items * S.n, C = S.c;
+    if (S.items != I.items || S.n != I.n || S.c != I.c) continue;
+    if (va.row_off != 0 || vb.row_off != BT || va.col_off || vb.col_off || va.cols != C) continue;
+    // every reader of a', b' must read through a view that lies in one half, after I
+    bool ok = true;
+    std::vector<TId> views;
+    for (size_t t = 0; t < ts.size() && ok; ++t)
+      if (ts[t].kind == Kind::view && ts[t].base == ab) {
+        const Tensor& v = ts[t];
+        const bool in_a = v.row_off + v.rows <= BT, in_b = v.row_off >= BT;
+        ok = in_a || in_b;
+        views.push_back(TId(t));
+      }
+    for (size_t j = 0; j < nodes.size() && ok; ++j) {
+      if (nodes[j].dead || j == ii) continue;
+      for (TId t : nodes[j].in) {
+        if (t == ab) ok = false;  // read directly
+        if (ts[t].kind == Kind::view && ts[t].base == ab && j < ii) ok = false;
+      }
+    }
+    if (!ok) continue;
+    const TId X = S.in[0], Y = I.out;
+    for (TId t : views) {
+      Tensor& v = ts[t];
+      const bool in_b = v.row_off >= BT;
+      v.base = Y;
+      v.ld = 2 * ts[Y].ld;
+      v.row_off -= in_b ? BT : 0;  // in rows of the view (2 rows of Y each)
+      v.col_off += in_b ? C : 0;
+    }
+    nodes[si].dead = true;
+    I.op = Op::split_sum_interleave;
+    I.in = {X};
   }
 }
 
@@ -361,6 +417,9 @@ void Program::run() {
         break;
       case Op::split_sum:
         k::split_sum(in(0), y, yo.ld, y + n.items * n.n * yo.ld, yo.ld, n.items, n.n, n.c);
+        break;
+      case Op::split_sum_interleave:
+        k::split_sum_interleave(in(0), y, n.items, n.n, n.c);
         break;
       case Op::zero_padded:
         for (int64_t r = 0; r < yo.rows; ++r)

@@ -113,6 +113,64 @@ TEST(Graph, FusionRemovesNodes) {
   EXPECT_NE(pf.dot().find("adaln"), std::string::npos);
 }
 
+// Two TIMotion-like blocks: X -> split_sum -> (a', b') -> interleave, with LPA-like readers of
+// a' and b' (zero_padded copies, a linear on a view of b'). Fused: split_sum_interleave, the
+// readers see strided views of X'; the numbers are the unfused ones bit for bit.
+TEST(Graph, SplitSumInterleaveFusion) {
+  for (int64_t B : {1, 2})
+    for (int64_t T : {1, 5, 37}) {
+      const int64_t C = 7, BT = B * T;
+      auto G = std::make_shared<g::Graph>();
+      std::vector<float> W = rnd(C * C, 3, 0.3f), x = rnd(size_t(2 * BT * 2 * C), 4);
+      g::TId in = G->input("X", 2 * BT, 2 * C);
+      g::TId h = G->act(in, k::Act::silu, "h");
+      g::TId ab = G->split_sum(h, B, T, "split_sum");
+      g::TId a = G->view(ab, 0, BT, 0, C), b = G->view(ab, BT, BT, 0, C);
+      g::TId X2 = G->interleave(a, b, B, T, "interleave");
+      g::TId za = G->zero_padded(a, B, T, g::IntSlot::valid, "za");
+      g::TId lb = G->linear(G->view(b, 0, BT, 2, 5), W.data(), C, nullptr, k::Act::none, -1, "lb");
+      g::TId s = G->add(X2, G->interleave(za, lb, B, T, "y"), 1, 1, "sum");
+      G->mark_output(s);
+      std::vector<float> y[2];
+      for (int f = 0; f < 2; ++f) {
+        g::CompileOptions o;
+        o.fuse = f == 1;
+        g::Program p(G, o);
+        EXPECT_EQ(p.check_plan(), "");
+        std::vector<int32_t> valid(size_t(B), int32_t(T > 1 ? T - 1 : T));
+        p.set_ints(g::IntSlot::valid, valid.data(), valid.size());
+        std::copy(x.begin(), x.end(), p.data(in));
+        p.run();
+        y[f].assign(p.data(s), p.data(s) + p.tensor(s).rows * p.tensor(s).cols);
+        if (f) {
+          EXPECT_NE(p.dot().find("split_sum_interleave"), std::string::npos);
+        }
+      }
+      EXPECT_EQ(y[0], y[1]) << "B " << B << " T " << T;
+    }
+}
+
+// split_sum's a' read before the interleave (or directly) keeps the two ops.
+TEST(Graph, SplitSumInterleaveNotFusedWhenReadEarlier) {
+  const int64_t B = 2, T = 3, C = 4, BT = B * T;
+  auto G = std::make_shared<g::Graph>();
+  g::TId in = G->input("X", 2 * BT, 2 * C);
+  g::TId ab = G->split_sum(in, B, T, "split_sum");
+  g::TId a = G->view(ab, 0, BT, 0, C), b = G->view(ab, BT, BT, 0, C);
+  g::TId early = G->act(a, k::Act::silu, "early");
+  g::TId X2 = G->interleave(a, b, B, T, "interleave");
+  G->mark_output(early);
+  G->mark_output(X2);
+  g::Program p(G, {});
+  EXPECT_EQ(p.dot().find("split_sum_interleave"), std::string::npos);
+  std::vector<float> x = rnd(size_t(2 * BT * 2 * C), 5), a_ref(size_t(BT * C)), b_ref(a_ref.size());
+  std::copy(x.begin(), x.end(), p.data(in));
+  p.run();
+  k::split_sum(x.data(), a_ref.data(), C, b_ref.data(), C, B, T, C);
+  for (size_t i = 0; i < a_ref.size(); ++i)
+    EXPECT_NEAR(p.data(early)[i], silu(a_ref[i]), 1e-6 * (1 + std::fabs(a_ref[i])));
+}
+
 // A residual produced after the matmul must not be folded into it.
 TEST(Graph, ResidualFromLaterNodeIsNotFused) {
   auto G = std::make_shared<g::Graph>();
