@@ -27,6 +27,11 @@ Isa best_isa();         // best the CPU supports
 void set_isa(Isa isa);  // force a path (clamped to what the CPU supports)
 bool cpu_has_bf16();    // AVX512-BF16 dot products available
 const char* isa_name(Isa isa);
+// The float32 FMA peak of `threads` threads in FLOP/s, measured now (best of a few ~10 ms
+// runs of independent AVX-512 FMAs); 0 without AVX-512. fma_loop: one thread's loop, iters x
+// 16 x 16 FMAs (for the microbenchmark).
+double peak_fma_flops(int threads);
+float fma_loop(int64_t iters);
 
 // ---------------------------------------------------------------- bf16 helpers
 // bf16 = upper 16 bits of a float32, round-to-nearest-even on conversion.

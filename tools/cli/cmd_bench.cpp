@@ -9,6 +9,7 @@
 #include "diffusion/rng.h"
 #include "diffusion/sampler.h"
 #include "kernels/error.h"
+#include "kernels/kernels.h"
 #include "tools/cli/alloc_count.h"
 #include "tools/cli/commands.h"
 #include "tools/cli/common.h"
@@ -78,6 +79,8 @@ void add_bench(CLI::App& app) {
     const int64_t embed_runs = s.net().embed_runs() - runs0;
     double flops = s.net().program().flops_per_run() * steps +
                    s.net().embed_program().flops_per_run() * double(embed_runs);
+    // the machine's float32 FMA peak on the same threads, measured now (0 without AVX-512)
+    const double peak = k::peak_fma_flops(omp_get_max_threads());
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
     const long long rss = (long long)ru.ru_maxrss * 1024;
@@ -90,12 +93,13 @@ void add_bench(CLI::App& app) {
           "\"seconds_per_call\": %.5f, \"gflops_per_second\": %.2f, \"gflop_per_sample\": %.2f, "
           "\"peak_rss_bytes\": %lld, \"allocations_in_loop\": %llu, \"allocation_hooks\": %s, "
           "\"arena_bytes\": %zu, \"naive_bytes\": %zu, \"compile_seconds\": %.3f, \"threads\": %d, "
-          "\"precision\": \"%s\", \"matmul\": \"%s\", \"frames\": %d, \"steps\": %d}\n",
+          "\"precision\": \"%s\", \"matmul\": \"%s\", \"frames\": %d, \"steps\": %d, "
+          "\"peak_fma_gflops\": %.1f, \"fraction_of_peak_fma\": %.3f}\n",
           src.c_str(), m->config().arch.c_str(), m->config().mixer.c_str(), sample_s, call_s,
           flops / sample_s * 1e-9, flops * 1e-9, rss, (unsigned long long)allocs,
           alloc::hooks_active() ? "true" : "false", s.net().program().arena_bytes(),
           s.net().program().naive_bytes(), compile_s, nthreads, precision.c_str(), matmul.c_str(),
-          frames, steps);
+          frames, steps, peak * 1e-9, peak > 0 ? flops / sample_s / peak : 0.0);
     } else {
       std::printf("model            %s (%s, %s)\n", src.c_str(), m->config().arch.c_str(),
                   m->config().mixer.c_str());
@@ -103,6 +107,10 @@ void add_bench(CLI::App& app) {
       std::printf("threads          %d, precision %s\n", nthreads, precision.c_str());
       std::printf("one sample       %.3f s   (%.1f GFLOP, %.1f GFLOP/s)\n", sample_s, flops * 1e-9,
                   flops / sample_s * 1e-9);
+      if (peak > 0)
+        std::printf(
+            "peak_fma         %.1f GFLOP/s on %d threads: the sample runs at %.0f %% of it\n",
+            peak * 1e-9, nthreads, 100 * flops / sample_s / peak);
       std::printf("one network call %.4f s\n", call_s);
       std::printf("compile          %.3f s\n", compile_s);
       std::printf("arena            %.1f MiB (naive sum %.1f MiB)\n",
