@@ -59,11 +59,51 @@ static void require(bool ok, const std::string& what) {
   if (!ok) throw Error("graph: " + what);
 }
 
-TId Graph::new_tensor(const std::string& name, int64_t rows, int64_t cols) {
-  require(rows > 0 && cols > 0, "tensor '" + name + "' has an empty shape");
+std::string Dim::str() const {
+  if (!per_t) return std::to_string(c);
+  std::string s = (per_t == 1 ? "" : std::to_string(per_t)) + "T";
+  if (c > 0) s += "+" + std::to_string(c);
+  if (c < 0) s += std::to_string(c);
+  return s;
+}
+
+namespace {
+
+// a / k when it is a Dim (both coefficients divisible).
+Dim div_exact(Dim a, int64_t k, const std::string& what) {
+  require(k > 0 && a.per_t % k == 0 && a.c % k == 0, what);
+  return Dim(a.per_t / k, a.c / k);
+}
+
+}  // namespace
+
+Graph::Graph(int64_t max_frames) : max_frames_(max_frames) {
+  require(max_frames >= 1, "max_frames must be at least 1");
+}
+
+int64_t Graph::at(Dim d) const {
+  require(!d.depends_on_t() || max_frames_ > 0,
+          "size " + d.str() + " depends on T in a graph built without max_frames");
+  return d.at(max_frames_);
+}
+
+void Graph::check_dim(Dim d, const std::string& what) const {
+  require(at(d) > 0 && (!d.depends_on_t() || (d.per_t > 0 && d.at(1) > 0)),
+          what + " (" + d.str() + ") must be positive for every T and not shrink as T grows");
+}
+
+void Graph::set_n(Node& n, Dim v) const {
+  n.sym_n = v;
+  n.n = at(v);
+}
+
+TId Graph::new_tensor(const std::string& name, Dim rows, int64_t cols) {
+  require(cols > 0, "tensor '" + name + "' has an empty shape");
+  check_dim(rows, "rows of tensor '" + name + "'");
   Tensor t;
   t.name = name;
-  t.rows = rows;
+  t.sym_rows = rows;
+  t.rows = at(rows);
   t.cols = cols;
   t.ld = cols;
   tensors_.push_back(t);
@@ -80,7 +120,7 @@ Node& Graph::add_node(Op op, std::vector<TId> in, TId out, const std::string& na
   return nodes_.back();
 }
 
-TId Graph::input(const std::string& name, int64_t rows, int64_t cols) {
+TId Graph::input(const std::string& name, Dim rows, int64_t cols) {
   TId t = new_tensor(name, rows, cols);
   tensors_[t].kind = Kind::input;
   return t;
@@ -106,24 +146,36 @@ TId Graph::constant(const std::string& name, std::vector<float> data, int64_t ro
   return t;
 }
 
-TId Graph::view(TId base, int64_t row_off, int64_t rows, int64_t col_off, int64_t cols) {
+TId Graph::view(TId base, Dim row_off, Dim rows, int64_t col_off, int64_t cols) {
   const Tensor b = tensors_[base];  // a copy: new_tensor() may reallocate tensors_
-  require(row_off >= 0 && col_off >= 0 && row_off + rows <= b.rows && col_off + cols <= b.cols,
+  const std::string nm = b.name + "[" + row_off.str() + ":" + (row_off + rows).str() + "," +
+                         std::to_string(col_off) + ":" + std::to_string(col_off + cols) + "]";
+  check_dim(rows, "rows of view " + nm);
+  // in range at T = 1 and T = max (affine in T: then at every T in between)
+  auto fits = [&](int64_t T) {
+    return row_off.at(T) >= 0 && row_off.at(T) + rows.at(T) <= b.sym_rows.at(T);
+  };
+  require(col_off >= 0 && cols > 0 && col_off + cols <= b.cols && fits(max_frames_) &&
+              (!(row_off.depends_on_t() || rows.depends_on_t() || b.sym_rows.depends_on_t()) ||
+               fits(1)),
           "view of '" + b.name + "' out of range");
+  require(b.kind != Kind::weight || !(row_off.depends_on_t() || b.sym_row_off.depends_on_t()),
+          "view of weight '" + b.name + "' at a T-dependent row");
   Tensor t;
-  t.name = b.name + "[" + std::to_string(row_off) + ":" + std::to_string(row_off + rows) + "," +
-           std::to_string(col_off) + ":" + std::to_string(col_off + cols) + "]";
+  t.name = nm;
   t.kind = b.kind == Kind::weight ? Kind::weight : Kind::view;
-  t.rows = rows;
+  t.sym_rows = rows;
+  t.rows = at(rows);
   t.cols = cols;
   t.ld = b.ld;
   // views of views collapse onto the root
   t.base = b.kind == Kind::view ? b.base : base;
-  t.row_off = row_off + (b.kind == Kind::view ? b.row_off : 0);
+  t.sym_row_off = row_off + (b.kind == Kind::view ? b.sym_row_off : Dim());
+  t.row_off = at(t.sym_row_off);
   t.col_off = col_off + (b.kind == Kind::view ? b.col_off : 0);
   if (b.kind == Kind::weight) {
     t.base = -1;
-    t.wptr = b.wptr + row_off * b.ld + col_off;
+    t.wptr = b.wptr + at(row_off) * b.ld + col_off;
   }
   tensors_.push_back(t);
   return TId(tensors_.size() - 1);
@@ -141,21 +193,21 @@ TId Graph::linear(TId x, const float* W, int64_t N, const float* bias, k::Act a,
                   const std::string& name) {
   const Tensor xt = tensors_[x];  // a copy: new_tensor() may reallocate tensors_
   std::string nm = name.empty() ? "linear" : name;
-  TId y = new_tensor(nm, xt.rows, N);
+  TId y = new_tensor(nm, xt.sym_rows, N);
   Node& n = add_node(Op::matmul, {x}, y, nm);
   n.w = W;
   n.wN = N;
   n.wK = xt.cols;
   TId cur = y;
   if (bias) {
-    TId b = new_tensor(nm + ".bias", xt.rows, N);
+    TId b = new_tensor(nm + ".bias", xt.sym_rows, N);
     Node& nb = add_node(Op::add_row, {cur}, b, nm + ".bias");
     nb.w = bias;
     cur = b;
   }
   if (a != k::Act::none) cur = act(cur, a, nm + ".act");
   if (residual >= 0) {
-    require(tensors_[residual].rows == xt.rows && tensors_[residual].cols == N,
+    require(tensors_[residual].sym_rows == xt.sym_rows && tensors_[residual].cols == N,
             nm + ": residual shape mismatch");
     cur = add(cur, residual, 1, 1, nm + ".residual");
   }
@@ -163,15 +215,15 @@ TId Graph::linear(TId x, const float* W, int64_t N, const float* bias, k::Act a,
 }
 
 TId Graph::act(TId x, k::Act a, const std::string& name) {
-  TId y = new_tensor(name.empty() ? "act" : name, tensors_[x].rows, tensors_[x].cols);
+  TId y = new_tensor(name.empty() ? "act" : name, tensors_[x].sym_rows, tensors_[x].cols);
   add_node(Op::act, {x}, y, name).act = a;
   return y;
 }
 
 TId Graph::add(TId a, TId b, float alpha, float beta, const std::string& name) {
-  require(tensors_[a].rows == tensors_[b].rows && tensors_[a].cols == tensors_[b].cols,
+  require(tensors_[a].sym_rows == tensors_[b].sym_rows && tensors_[a].cols == tensors_[b].cols,
           "add: shapes differ (" + tensors_[a].name + ", " + tensors_[b].name + ")");
-  TId y = new_tensor(name.empty() ? "add" : name, tensors_[a].rows, tensors_[a].cols);
+  TId y = new_tensor(name.empty() ? "add" : name, tensors_[a].sym_rows, tensors_[a].cols);
   Node& n = add_node(Op::add, {a, b}, y, name);
   n.alpha = alpha;
   n.beta = beta;
@@ -180,7 +232,7 @@ TId Graph::add(TId a, TId b, float alpha, float beta, const std::string& name) {
 
 TId Graph::layernorm(TId x, const float* gamma, const float* beta, float eps,
                      const std::string& name) {
-  TId y = new_tensor(name.empty() ? "layernorm" : name, tensors_[x].rows, tensors_[x].cols);
+  TId y = new_tensor(name.empty() ? "layernorm" : name, tensors_[x].sym_rows, tensors_[x].cols);
   Node& n = add_node(Op::layernorm, {x}, y, name);
   n.w = gamma;
   n.w2 = beta;
@@ -188,17 +240,18 @@ TId Graph::layernorm(TId x, const float* gamma, const float* beta, float eps,
   return y;
 }
 
-TId Graph::adaln(TId x, TId ss, int64_t rows_per_item, float eps, bool silu,
-                 const std::string& name) {
+TId Graph::adaln(TId x, TId ss, Dim rows_per_item, float eps, bool silu, const std::string& name) {
   const Tensor xt = tensors_[x];  // a copy: new_tensor() may reallocate tensors_
   std::string nm = name.empty() ? "adaln" : name;
-  require(xt.rows % rows_per_item == 0, nm + ": rows not a multiple of rows_per_item");
-  require(tensors_[ss].rows == xt.rows / rows_per_item && tensors_[ss].cols == 2 * xt.cols,
-          nm + ": scale/shift must be (items, 2C)");
+  check_dim(rows_per_item, nm + ": rows_per_item");
+  const Tensor& st = tensors_[ss];
+  require(!st.sym_rows.depends_on_t() && st.sym_rows.c * rows_per_item == xt.sym_rows &&
+              st.cols == 2 * xt.cols,
+          nm + ": scale/shift must be (items, 2C), rows = items x rows_per_item");
   TId ln = layernorm(x, nullptr, nullptr, eps, nm + ".ln");
-  TId y = new_tensor(nm, xt.rows, xt.cols);
+  TId y = new_tensor(nm, xt.sym_rows, xt.cols);
   Node& n = add_node(Op::modulate, {ln, ss}, y, nm);
-  n.n = rows_per_item;
+  set_n(n, rows_per_item);
   n.eps = eps;
   if (silu) return act(y, k::Act::silu, nm + ".silu");
   return y;
@@ -207,7 +260,7 @@ TId Graph::adaln(TId x, TId ss, int64_t rows_per_item, float eps, bool silu,
 TId Graph::groupnorm(TId x, int64_t groups, const float* gamma, const float* beta, float eps,
                      const std::string& name) {
   require(tensors_[x].cols % groups == 0, "groupnorm: channels not a multiple of groups");
-  TId y = new_tensor(name.empty() ? "groupnorm" : name, tensors_[x].rows, tensors_[x].cols);
+  TId y = new_tensor(name.empty() ? "groupnorm" : name, tensors_[x].sym_rows, tensors_[x].cols);
   Node& n = add_node(Op::groupnorm, {x}, y, name);
   n.groups = groups;
   n.w = gamma;
@@ -217,78 +270,88 @@ TId Graph::groupnorm(TId x, int64_t groups, const float* gamma, const float* bet
 }
 
 TId Graph::mul_act(TId x, TId gate, k::Act a, const std::string& name) {
-  require(tensors_[x].rows == tensors_[gate].rows && tensors_[x].cols == tensors_[gate].cols,
-          "mul_act: shapes differ");
-  TId y = new_tensor(name.empty() ? "mul_act" : name, tensors_[x].rows, tensors_[x].cols);
+  require(
+      tensors_[x].sym_rows == tensors_[gate].sym_rows && tensors_[x].cols == tensors_[gate].cols,
+      "mul_act: shapes differ");
+  TId y = new_tensor(name.empty() ? "mul_act" : name, tensors_[x].sym_rows, tensors_[x].cols);
   add_node(Op::mul_act, {x, gate}, y, name).act = a;
   return y;
 }
 
 TId Graph::mul_col(TId a, TId b, const float* v, const std::string& name) {
-  require(tensors_[a].rows == tensors_[b].rows && tensors_[a].cols == tensors_[b].cols,
+  require(tensors_[a].sym_rows == tensors_[b].sym_rows && tensors_[a].cols == tensors_[b].cols,
           "mul_col: shapes differ");
-  TId y = new_tensor(name.empty() ? "mul_col" : name, tensors_[a].rows, tensors_[a].cols);
+  TId y = new_tensor(name.empty() ? "mul_col" : name, tensors_[a].sym_rows, tensors_[a].cols);
   add_node(Op::mul_col, {a, b}, y, name).w = v;
   return y;
 }
 
 TId Graph::attention(TId q, TId k, TId v, const k::AttnDesc& d, IntSlot kv_valid,
                      const std::string& name) {
-  require(tensors_[q].rows == d.B * d.Nq && tensors_[k].rows == d.B * d.Nk &&
-              tensors_[v].rows == d.B * d.Nk,
-          "attention: rows do not match items x length");
+  const std::string rows_msg = "attention: rows do not match items x length";
+  const Dim Nq = div_exact(tensors_[q].sym_rows, d.B, rows_msg);
+  const Dim Nk = div_exact(tensors_[k].sym_rows, d.B, rows_msg);
+  require(tensors_[v].sym_rows == tensors_[k].sym_rows, rows_msg);
   require(tensors_[q].cols == d.H * d.dh && tensors_[k].cols == d.H * d.dh &&
               tensors_[v].cols == d.H * d.dh,
           "attention: cols must be heads x head size");
-  TId y = new_tensor(name.empty() ? "attention" : name, d.B * d.Nq, d.H * d.dh);
+  TId y = new_tensor(name.empty() ? "attention" : name, tensors_[q].sym_rows, d.H * d.dh);
   Node& n = add_node(Op::attention, {q, k, v}, y, name);
   n.attn = d;
+  n.sym_nq = Nq;
+  n.sym_nk = Nk;
+  n.attn.Nq = at(Nq);
+  n.attn.Nk = at(Nk);
   n.slot = kv_valid;
   return y;
 }
 
-TId Graph::interleave(TId a, TId b, int64_t B, int64_t T, const std::string& name) {
-  const Tensor at = tensors_[a];  // a copy: new_tensor() may reallocate tensors_
-  require(at.rows == B * T && tensors_[b].rows == B * T && tensors_[b].cols == at.cols,
+TId Graph::interleave(TId a, TId b, int64_t B, Dim T, const std::string& name) {
+  const Tensor ta = tensors_[a];  // a copy: new_tensor() may reallocate tensors_
+  check_dim(T, "interleave: T");
+  require(ta.sym_rows == B * T && tensors_[b].sym_rows == B * T && tensors_[b].cols == ta.cols,
           "interleave: a, b must be (B*T, C)");
-  TId y = new_tensor(name.empty() ? "interleave" : name, 2 * B * T, 2 * at.cols);
+  TId y = new_tensor(name.empty() ? "interleave" : name, 2 * B * T, 2 * ta.cols);
   Node& n = add_node(Op::interleave, {a, b}, y, name);
   n.items = B;
-  n.n = T;
-  n.c = at.cols;
+  set_n(n, T);
+  n.c = ta.cols;
   return y;
 }
 
-TId Graph::split_sum(TId X, int64_t B, int64_t T, const std::string& name) {
+TId Graph::split_sum(TId X, int64_t B, Dim T, const std::string& name) {
   const Tensor xt = tensors_[X];  // a copy: new_tensor() may reallocate tensors_
-  require(xt.rows == 2 * B * T && xt.cols % 2 == 0, "split_sum: X must be (B*2T, 2C)");
+  check_dim(T, "split_sum: T");
+  require(xt.sym_rows == 2 * B * T && xt.cols % 2 == 0, "split_sum: X must be (B*2T, 2C)");
   TId y = new_tensor(name.empty() ? "split_sum" : name, 2 * B * T, xt.cols / 2);
   Node& n = add_node(Op::split_sum, {X}, y, name);
   n.items = B;
-  n.n = T;
+  set_n(n, T);
   n.c = xt.cols / 2;
   return y;
 }
 
-TId Graph::zero_padded(TId x, int64_t items, int64_t T, IntSlot valid, const std::string& name) {
-  require(tensors_[x].rows == items * T, "zero_padded: rows must be items x T");
-  TId y = new_tensor(name.empty() ? "zero_padded" : name, tensors_[x].rows, tensors_[x].cols);
+TId Graph::zero_padded(TId x, int64_t items, Dim T, IntSlot valid, const std::string& name) {
+  check_dim(T, "zero_padded: T");
+  require(tensors_[x].sym_rows == items * T, "zero_padded: rows must be items x T");
+  TId y = new_tensor(name.empty() ? "zero_padded" : name, tensors_[x].sym_rows, tensors_[x].cols);
   Node& n = add_node(Op::zero_padded, {x}, y, name);
   n.items = items;
-  n.n = T;
+  set_n(n, T);
   n.slot = valid;
   return y;
 }
 
-TId Graph::conv1d(TId x, int64_t items, int64_t T, const float* W, int64_t Cout, int64_t Kw,
+TId Graph::conv1d(TId x, int64_t items, Dim T, const float* W, int64_t Cout, int64_t Kw,
                   int64_t dil, const float* bias, k::Act a, TId residual, const std::string& name) {
-  require(tensors_[x].rows == items * T, "conv1d: rows must be items x T");
+  check_dim(T, "conv1d: T");
+  require(tensors_[x].sym_rows == items * T, "conv1d: rows must be items x T");
   std::string nm = name.empty() ? "conv1d" : name;
   TId y = new_tensor(nm, items * T, Cout);
   Node& n = add_node(Op::conv1d,
                      residual >= 0 ? std::vector<TId>{x, residual} : std::vector<TId>{x}, y, nm);
   n.items = items;
-  n.n = T;
+  set_n(n, T);
   n.w = W;
   n.w2 = bias;
   n.wN = Cout;
@@ -300,13 +363,14 @@ TId Graph::conv1d(TId x, int64_t items, int64_t T, const float* W, int64_t Cout,
   return y;
 }
 
-TId Graph::dwconv(TId x, int64_t items, int64_t N, const float* W, int64_t Kw, const float* bias,
+TId Graph::dwconv(TId x, int64_t items, Dim N, const float* W, int64_t Kw, const float* bias,
                   bool silu, bool reverse, const std::string& name) {
-  require(tensors_[x].rows == items * N, "dwconv: rows must be items x N");
-  TId y = new_tensor(name.empty() ? "dwconv" : name, tensors_[x].rows, tensors_[x].cols);
+  check_dim(N, "dwconv: N");
+  require(tensors_[x].sym_rows == items * N, "dwconv: rows must be items x N");
+  TId y = new_tensor(name.empty() ? "dwconv" : name, tensors_[x].sym_rows, tensors_[x].cols);
   Node& n = add_node(Op::dwconv, {x}, y, name);
   n.items = items;
-  n.n = N;
+  set_n(n, N);
   n.w = W;
   n.w2 = bias;
   n.kw = Kw;
@@ -315,25 +379,27 @@ TId Graph::dwconv(TId x, int64_t items, int64_t N, const float* W, int64_t Kw, c
   return y;
 }
 
-TId Graph::token_shift(TId x, int64_t items, int64_t N, int64_t hs, int64_t d,
+TId Graph::token_shift(TId x, int64_t items, Dim N, int64_t hs, int64_t d,
                        const std::string& name) {
-  require(tensors_[x].rows == items * N, "token_shift: rows must be items x N");
-  TId y = new_tensor(name.empty() ? "token_shift" : name, tensors_[x].rows, tensors_[x].cols);
+  check_dim(N, "token_shift: N");
+  require(tensors_[x].sym_rows == items * N, "token_shift: rows must be items x N");
+  TId y = new_tensor(name.empty() ? "token_shift" : name, tensors_[x].sym_rows, tensors_[x].cols);
   Node& n = add_node(Op::token_shift, {x}, y, name);
   n.items = items;
-  n.n = N;
+  set_n(n, N);
   n.hs = hs;
   n.shift = d;
   return y;
 }
 
-TId Graph::wkv6(TId r, TId kk, TId v, TId w, const float* u, int64_t items, int64_t N, int64_t hs,
+TId Graph::wkv6(TId r, TId kk, TId v, TId w, const float* u, int64_t items, Dim N, int64_t hs,
                 bool bidirectional, const std::string& name) {
-  require(tensors_[r].rows == items * N, "wkv6: rows must be items x N");
-  TId y = new_tensor(name.empty() ? "wkv6" : name, tensors_[r].rows, tensors_[r].cols);
+  check_dim(N, "wkv6: N");
+  require(tensors_[r].sym_rows == items * N, "wkv6: rows must be items x N");
+  TId y = new_tensor(name.empty() ? "wkv6" : name, tensors_[r].sym_rows, tensors_[r].cols);
   Node& n = add_node(Op::wkv6, {r, kk, v, w}, y, name);
   n.items = items;
-  n.n = N;
+  set_n(n, N);
   n.hs = hs;
   n.w = u;
   n.flag = bidirectional;
@@ -341,15 +407,16 @@ TId Graph::wkv6(TId r, TId kk, TId v, TId w, const float* u, int64_t items, int6
 }
 
 TId Graph::scan(TId u, TId delta, TId Bm, TId Cm, TId z, const float* dt_bias, const float* A,
-                const float* D, int64_t items, int64_t N, bool reverse, TId accumulate_into,
+                const float* D, int64_t items, Dim N, bool reverse, TId accumulate_into,
                 const std::string& name) {
-  require(tensors_[u].rows == items * N, "scan: rows must be items x N");
-  TId y = new_tensor(name.empty() ? "scan" : name, tensors_[u].rows, tensors_[u].cols);
+  check_dim(N, "scan: N");
+  require(tensors_[u].sym_rows == items * N, "scan: rows must be items x N");
+  TId y = new_tensor(name.empty() ? "scan" : name, tensors_[u].sym_rows, tensors_[u].cols);
   std::vector<TId> in{u, delta, Bm, Cm, z};
   if (accumulate_into >= 0) in.push_back(accumulate_into);
   Node& n = add_node(Op::scan, in, y, name);
   n.items = items;
-  n.n = N;
+  set_n(n, N);
   n.w = dt_bias;
   n.w2 = A;
   n.w3 = D;
@@ -359,7 +426,7 @@ TId Graph::scan(TId u, TId delta, TId Bm, TId Cm, TId z, const float* dt_bias, c
   return y;
 }
 
-TId Graph::gather(const float* table, int64_t table_rows, int64_t cols, int64_t rows,
+TId Graph::gather(const float* table, int64_t table_rows, int64_t cols, Dim rows,
                   const std::string& name) {
   TId y = new_tensor(name.empty() ? "gather" : name, rows, cols);
   Node& n = add_node(Op::gather, {}, y, name);
@@ -370,18 +437,19 @@ TId Graph::gather(const float* table, int64_t table_rows, int64_t cols, int64_t 
   return y;
 }
 
-TId Graph::pick_rows(TId x, int64_t items, int64_t N, const std::string& name) {
-  require(tensors_[x].rows == items * N, "pick_rows: rows must be items x N");
+TId Graph::pick_rows(TId x, int64_t items, Dim N, const std::string& name) {
+  check_dim(N, "pick_rows: N");
+  require(tensors_[x].sym_rows == items * N, "pick_rows: rows must be items x N");
   TId y = new_tensor(name.empty() ? "pick_rows" : name, items, tensors_[x].cols);
   Node& n = add_node(Op::pick_rows, {x}, y, name);
   n.items = items;
-  n.n = N;
+  set_n(n, N);
   n.slot = IntSlot::pick;
   return y;
 }
 
 TId Graph::copy(TId x, const std::string& name) {
-  TId y = new_tensor(name.empty() ? "copy" : name, tensors_[x].rows, tensors_[x].cols);
+  TId y = new_tensor(name.empty() ? "copy" : name, tensors_[x].sym_rows, tensors_[x].cols);
   add_node(Op::copy, {x}, y, name);
   return y;
 }

@@ -1,7 +1,11 @@
 // The static graph: a small IR the models build once, and the executor that runs it.
 //
 // Tensors are 2-D row-major matrices (rows x cols, leading dim ld); sequence structure
-// (items of N rows) is a parameter of the nodes that need it. Kinds:
+// (items of N rows) is a parameter of the nodes that need it. Sizes that depend on the frame
+// count T (B*T rows, 2T positions, a view starting at row b*T) are Dims, affine in T: a graph
+// is built for a maximum T, compiled (and memory-planned) once at that T, and
+// Program::set_frames(T') runs it at any 1 <= T' <= T_max, tensors stored compactly for T'
+// (item b from row b*T'), inside the slots planned for T_max. Kinds:
 //   input    - written by the caller before run() (x, t-embeddings, text condition, ...)
 //   weight   - a read-only pointer owned elsewhere (the model file) or by the graph (constant)
 //   arena    - an intermediate; its storage is planned into one arena at compile time
@@ -22,6 +26,25 @@
 namespace tmo::g {
 
 using TId = int;
+
+// An integer affine in the frame count T: per_t * T + c. A plain integer converts to a
+// constant Dim; Dim::T() is T itself, so B * T, 2 * T, b * T + 1 are Dims.
+struct Dim {
+  int64_t per_t = 0, c = 0;
+  constexpr Dim() = default;
+  constexpr Dim(int64_t v) : c(v) {}  // NOLINT(google-explicit-constructor): constants convert
+  constexpr Dim(int64_t per_t_, int64_t c_) : per_t(per_t_), c(c_) {}
+  static constexpr Dim T() { return Dim(1, 0); }
+  constexpr int64_t at(int64_t frames) const { return per_t * frames + c; }
+  constexpr bool depends_on_t() const { return per_t != 0; }
+  std::string str() const;  // "37", "2T", "4T+1"
+};
+constexpr Dim operator+(Dim a, Dim b) { return Dim(a.per_t + b.per_t, a.c + b.c); }
+constexpr Dim operator-(Dim a, Dim b) { return Dim(a.per_t - b.per_t, a.c - b.c); }
+constexpr Dim operator*(int64_t k, Dim a) { return Dim(k * a.per_t, k * a.c); }
+constexpr Dim operator*(Dim a, int64_t k) { return k * a; }
+constexpr bool operator==(Dim a, Dim b) { return a.per_t == b.per_t && a.c == b.c; }
+constexpr bool operator!=(Dim a, Dim b) { return !(a == b); }
 
 enum class Op : uint8_t {
   matmul,       // y = x W^T (+bias, act, +residual when fused)         [rows, N]
@@ -54,10 +77,14 @@ enum class Kind : uint8_t { input, weight, arena, view };
 struct Tensor {
   std::string name;
   Kind kind = Kind::arena;
+  // rows and row_off are sym_rows and sym_row_off at the current frame count (the executor
+  // reads these); cols, ld and col_off never depend on T.
   int64_t rows = 0, cols = 0, ld = 0;
+  Dim sym_rows;
   // view: window of `base` starting at (row_off, col_off)
   TId base = -1;
   int64_t row_off = 0, col_off = 0;
+  Dim sym_row_off;
   const float* wptr = nullptr;  // weight
   int owned_const = -1;         // index into Graph::consts_ for graph-owned weights
   bool is_output = false;
@@ -78,6 +105,7 @@ struct Node {
   k::Act act = k::Act::none;
   float eps = 0, alpha = 1, beta = 1;
   int64_t items = 1, n = 1, c = 0, groups = 1, kw = 1, dil = 1, hs = 64, shift = 1;
+  Dim sym_n = 1;  // n as a function of T (n = sym_n at the current frame count)
   bool flag = false, flag2 = false, rev = false;
   const float* w = nullptr;   // weights the node reads directly (matmul W, conv W, ...)
   const float* w2 = nullptr;  // second weight vector (bias, beta, ...)
@@ -87,18 +115,28 @@ struct Node {
   IntSlot slot = IntSlot::none;
   TId residual = -1;  // fused residual (matmul/conv)
   TId scratch = -1;   // planned scratch (conv im2col)
-  k::AttnDesc attn;
-  k::ScanDesc scan;
+  k::AttnDesc attn;   // attn.Nq, attn.Nk: sym_nq, sym_nk at the current frame count
+  Dim sym_nq, sym_nk;
   bool dead = false;  // removed by a fusion pass
 };
 
 class Graph {
  public:
+  // max_frames: the largest T the graph's Dims are evaluated at (0: a graph whose sizes do
+  // not depend on T). Every T-dependent size is checked at T = 1 and T = max_frames (affine
+  // in T, so it then holds for every T in between); rows never shrink as T grows.
+  Graph() = default;
+  explicit Graph(int64_t max_frames);
+  int64_t max_frames() const { return max_frames_; }
+  int64_t at(Dim d) const;  // d at max_frames (the size the graph is built and planned for)
+
   // ---- tensors
-  TId input(const std::string& name, int64_t rows, int64_t cols);
+  TId input(const std::string& name, Dim rows, int64_t cols);
+  // Weights and constants have fixed rows; a view of one may have T-dependent rows
+  // (e.g. pe[:T]) but not a T-dependent row offset.
   TId weight(const std::string& name, const float* p, int64_t rows, int64_t cols);
   TId constant(const std::string& name, std::vector<float> data, int64_t rows, int64_t cols);
-  TId view(TId base, int64_t row_off, int64_t rows, int64_t col_off, int64_t cols);
+  TId view(TId base, Dim row_off, Dim rows, int64_t col_off, int64_t cols);
   void mark_output(TId t);
   const float* const_data(int idx) const { return consts_[idx]->data(); }
   // A graph-owned copy of a weight (e.g. a column slice of a matrix) that lives as long as
@@ -116,36 +154,36 @@ class Graph {
                 const std::string& name = "");
   // AdaLN: LN(x; no affine, eps) * (1 + ss[item, :C]) + ss[item, C:2C], item = row / rows_per_item.
   // Emitted as layernorm + modulate (+ act silu); fused into adaln.
-  TId adaln(TId x, TId ss, int64_t rows_per_item, float eps, bool silu,
-            const std::string& name = "");
+  TId adaln(TId x, TId ss, Dim rows_per_item, float eps, bool silu, const std::string& name = "");
   TId groupnorm(TId x, int64_t groups, const float* gamma, const float* beta, float eps,
                 const std::string& name = "");
   TId mul_act(TId x, TId gate, k::Act a, const std::string& name = "");
   TId mul_col(TId a, TId b, const float* v, const std::string& name = "");
   // q, k, v: views (rows = items*Nq / items*Nk, cols = H*dh). kv_valid from an IntSlot.
+  // From d: B (items), H, dh, scale, zero_attn, causal; Nq and Nk are q.rows / B and
+  // k.rows / B (so they follow T), d.Nq and d.Nk are not read.
   TId attention(TId q, TId k, TId v, const k::AttnDesc& d, IntSlot kv_valid,
                 const std::string& name = "");
   // a, b: (B*T, C) each -> X (B*2T, 2C)
-  TId interleave(TId a, TId b, int64_t B, int64_t T, const std::string& name = "");
+  TId interleave(TId a, TId b, int64_t B, Dim T, const std::string& name = "");
   // X (B*2T, 2C) -> (2*B*T, C): rows [0, BT) = a', [BT, 2BT) = b'
-  TId split_sum(TId X, int64_t B, int64_t T, const std::string& name = "");
-  TId zero_padded(TId x, int64_t items, int64_t T, IntSlot valid, const std::string& name = "");
+  TId split_sum(TId X, int64_t B, Dim T, const std::string& name = "");
+  TId zero_padded(TId x, int64_t items, Dim T, IntSlot valid, const std::string& name = "");
   // x (items*T, Cin) -> (items*T, Cout); W (Cout, Cin, Kw)
-  TId conv1d(TId x, int64_t items, int64_t T, const float* W, int64_t Cout, int64_t Kw, int64_t dil,
+  TId conv1d(TId x, int64_t items, Dim T, const float* W, int64_t Cout, int64_t Kw, int64_t dil,
              const float* bias, k::Act act, TId residual = -1, const std::string& name = "");
-  TId dwconv(TId x, int64_t items, int64_t N, const float* W, int64_t Kw, const float* bias,
-             bool silu, bool reverse, const std::string& name = "");
-  TId token_shift(TId x, int64_t items, int64_t N, int64_t hs, int64_t d,
-                  const std::string& name = "");
-  TId wkv6(TId r, TId k, TId v, TId w, const float* u, int64_t items, int64_t N, int64_t hs,
+  TId dwconv(TId x, int64_t items, Dim N, const float* W, int64_t Kw, const float* bias, bool silu,
+             bool reverse, const std::string& name = "");
+  TId token_shift(TId x, int64_t items, Dim N, int64_t hs, int64_t d, const std::string& name = "");
+  TId wkv6(TId r, TId k, TId v, TId w, const float* u, int64_t items, Dim N, int64_t hs,
            bool bidirectional, const std::string& name = "");
   // y (+)= scan(u, delta, ...); pass accumulate_into >= 0 to add into an earlier scan output.
   TId scan(TId u, TId delta, TId Bm, TId Cm, TId z, const float* dt_bias, const float* A,
-           const float* D, int64_t items, int64_t N, bool reverse, TId accumulate_into = -1,
+           const float* D, int64_t items, Dim N, bool reverse, TId accumulate_into = -1,
            const std::string& name = "");
-  TId gather(const float* table, int64_t table_rows, int64_t cols, int64_t rows,
+  TId gather(const float* table, int64_t table_rows, int64_t cols, Dim rows,
              const std::string& name = "");
-  TId pick_rows(TId x, int64_t items, int64_t N, const std::string& name = "");
+  TId pick_rows(TId x, int64_t items, Dim N, const std::string& name = "");
   TId copy(TId x, const std::string& name = "");
 
   const std::vector<Tensor>& tensors() const { return tensors_; }
@@ -154,8 +192,11 @@ class Graph {
 
  private:
   friend class Program;
-  TId new_tensor(const std::string& name, int64_t rows, int64_t cols);
+  TId new_tensor(const std::string& name, Dim rows, int64_t cols);
   Node& add_node(Op op, std::vector<TId> in, TId out, const std::string& name);
+  void check_dim(Dim d, const std::string& what) const;  // > 0 at T = 1 and max_frames
+  void set_n(Node& n, Dim v) const;                      // n.sym_n = v, n.n = at(v)
+  int64_t max_frames_ = 0;
   std::vector<Tensor> tensors_;
   std::vector<Node> nodes_;
   std::vector<std::shared_ptr<std::vector<float>>> consts_;
@@ -189,14 +230,21 @@ class Program {
   const Tensor& tensor(TId t) const { return g_->t(t); }
   void set_ints(IntSlot slot, const int32_t* v, size_t n);  // copied; size fixed at first set
   void run();                                               // no heap allocation
+  // Frame count of the following runs: 1 <= frames <= graph().max_frames() (compiled at the
+  // maximum). Re-evaluates every T-dependent size; inputs and outputs are then stored
+  // compactly for `frames` (item b from row b * frames). No allocation, no re-planning.
+  void set_frames(int64_t frames);
+  int64_t frames() const { return frames_; }
 
   size_t arena_bytes() const { return arena_floats_ * sizeof(float); }
   size_t naive_bytes() const { return naive_floats_ * sizeof(float); }
   size_t live_nodes() const;
   double flops_per_run() const;
-  // Verifies that no two tensors with overlapping lifetimes overlap in the arena; returns an
-  // empty string when sound, else a description of the first conflict.
-  std::string check_plan() const;
+  // Verifies that no two tensors with overlapping lifetimes overlap in the arena and that every
+  // tensor and view stays inside its storage, with the sizes at `frames` (default: the current
+  // frame count); returns an empty string when sound, else a description of the first conflict.
+  std::string check_plan() const { return check_plan(frames_); }
+  std::string check_plan(int64_t frames) const;
   std::string dot() const;  // Graphviz of the compiled (fused) graph
   const std::vector<NodeStat>& stats() const { return stats_; }
   void reset_stats();
@@ -207,8 +255,10 @@ class Program {
   void fuse();
   void plan();
   float* ptr(TId t);
+  double node_flops(size_t i) const;
   std::shared_ptr<Graph> g_;
   CompileOptions opt_;
+  int64_t frames_ = 0;
   std::vector<float> arena_storage_;
   float* arena_ = nullptr;
   size_t arena_floats_ = 0, naive_floats_ = 0;

@@ -24,8 +24,11 @@ bool fusable_act(k::Act a) { return a != k::Act::none; }
 
 }  // namespace
 
+// Compiled at the graph's maximum frame count: kernels are created for the largest sizes
+// (they accept fewer rows / a shorter T at run time) and the plan holds every tensor at its
+// largest.
 Program::Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt)
-    : g_(std::make_shared<Graph>(*graph)), opt_(opt) {
+    : g_(std::make_shared<Graph>(*graph)), opt_(opt), frames_(graph->max_frames()) {
   if (opt_.fuse) fuse();
   // kernel primitives, created once
   kerns_.resize(g_->nodes_.size());
@@ -52,7 +55,6 @@ Program::Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt)
         kn.dm = std::make_unique<k::OnednnMatmul>(d, n.w, n.w2);
       else
         kn.mm = std::make_unique<k::Matmul>(d, n.w, n.w2);
-      kn.flops = 2.0 * x.rows * n.wK * n.wN;
     } else if (n.op == Op::conv1d) {
       k::Conv1dDesc d;
       d.B = n.items;
@@ -65,13 +67,10 @@ Program::Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt)
       d.residual = n.residual >= 0;
       d.wtype = opt_.wtype;
       kn.conv = std::make_unique<k::Conv1d>(d, n.w, n.w2);
-      kn.flops = 2.0 * n.items * n.n * n.wK * n.wN * n.kw;
       if (size_t f = kn.conv->scratch_floats())
         n.scratch = g_->new_tensor(n.name + ".im2col", 1, int64_t(f));
-    } else if (n.op == Op::attention) {
-      const k::AttnDesc& a = n.attn;
-      kn.flops = 4.0 * a.B * a.H * a.Nq * (a.Nk + (a.zero_attn ? 1 : 0)) * a.dh;
     }
+    kn.flops = node_flops(i);
   }
   plan();
   ints_.resize(8);
@@ -80,6 +79,39 @@ Program::Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt)
 }
 
 Program::~Program() = default;
+
+double Program::node_flops(size_t i) const {
+  const Node& n = g_->nodes_[i];
+  if (n.op == Op::matmul) return 2.0 * double(g_->t(n.in[0]).rows) * double(n.wK * n.wN);
+  if (n.op == Op::conv1d) return 2.0 * double(n.items * n.n) * double(n.wK * n.wN * n.kw);
+  if (n.op == Op::attention) {
+    const k::AttnDesc& a = n.attn;
+    return 4.0 * double(a.B * a.H * a.Nq) * double((a.Nk + (a.zero_attn ? 1 : 0)) * a.dh);
+  }
+  return 0;
+}
+
+void Program::set_frames(int64_t frames) {
+  const int64_t max = g_->max_frames();
+  if (max < 1) throw Error("graph: set_frames on a graph built without max_frames");
+  if (frames < 1 || frames > max)
+    throw Error("graph: frames must be 1 to " + std::to_string(max) + " (compiled maximum)");
+  frames_ = frames;
+  for (Tensor& t : g_->tensors_) {
+    t.rows = t.sym_rows.at(frames);
+    t.row_off = t.sym_row_off.at(frames);
+  }
+  for (size_t i = 0; i < g_->nodes_.size(); ++i) {
+    Node& n = g_->nodes_[i];
+    n.n = n.sym_n.at(frames);
+    if (n.op == Op::attention) {
+      n.attn.Nq = n.sym_nq.at(frames);
+      n.attn.Nk = n.sym_nk.at(frames);
+    }
+    kerns_[i]->flops = node_flops(i);
+    stats_[i].flops = kerns_[i]->flops;
+  }
+}
 
 void Program::reset_stats() {
   stats_.assign(g_->nodes_.size(), NodeStat{});
@@ -173,6 +205,7 @@ void Program::fuse() {
     ln.op = Op::adaln;
     ln.in.push_back(md.in[1]);
     ln.n = md.n;
+    ln.sym_n = md.sym_n;
     ln.out = md.out;
     md.dead = true;
     recount();
@@ -250,16 +283,29 @@ void Program::plan() {
   arena_ = reinterpret_cast<float*>((p + 63) & ~uintptr_t(63));
 }
 
-std::string Program::check_plan() const {
+std::string Program::check_plan(int64_t frames) const {
   const auto& ts = g_->tensors_;
+  const int64_t max = g_->max_frames();
+  if (max > 0 && (frames < 1 || frames > max))
+    return "frames " + std::to_string(frames) + " outside 1.." + std::to_string(max);
+  // storage a tensor occupies at `frames`: compact rows (item b from row b * frames)
+  auto floats = [&](const Tensor& t) { return t.sym_rows.at(frames) * t.ld; };
+  for (size_t a = 0; a < ts.size(); ++a) {
+    const Tensor& v = ts[a];
+    if (v.kind != Kind::view || v.base < 0) continue;
+    const Tensor& r = ts[size_t(v.base)];
+    int64_t off = v.sym_row_off.at(frames), rows = v.sym_rows.at(frames);
+    if (off < 0 || off + rows > r.sym_rows.at(frames) || v.col_off + v.cols > r.cols)
+      return v.name + " is outside " + r.name;
+  }
   for (size_t a = 0; a < ts.size(); ++a) {
     if (ts[a].offset < 0 || ts[a].kind == Kind::view || ts[a].kind == Kind::weight) continue;
-    int64_t ea = ts[a].offset + ts[a].rows * ts[a].ld;
+    int64_t ea = ts[a].offset + floats(ts[a]);
     if (size_t(ea) > arena_floats_) return ts[a].name + " extends past the arena";
     for (size_t b = a + 1; b < ts.size(); ++b) {
       if (ts[b].offset < 0 || ts[b].kind == Kind::view || ts[b].kind == Kind::weight) continue;
       bool live_overlap = !(ts[a].last < ts[b].first || ts[b].last < ts[a].first);
-      int64_t eb = ts[b].offset + ts[b].rows * ts[b].ld;
+      int64_t eb = ts[b].offset + floats(ts[b]);
       bool mem_overlap = ts[a].offset < eb && ts[b].offset < ea;
       if (live_overlap && mem_overlap)
         return ts[a].name + " and " + ts[b].name + " are live together and overlap";

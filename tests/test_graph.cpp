@@ -5,6 +5,7 @@
 #include <random>
 
 #include "graph/graph.h"
+#include "kernels/error.h"
 #include "support/support.h"
 #include "tools/cli/alloc_count.h"
 
@@ -207,6 +208,222 @@ TEST(Graph, RunDoesNotAllocate) {
   alloc::reset();
   alloc::enable(true);
   for (int i = 0; i < 10; ++i) p.run();
+  alloc::enable(false);
+  EXPECT_EQ(alloc::count(), 0u);
+}
+
+// ---------------------------------------------------------------- frame count (Dim)
+namespace {
+
+// A random chain of sequence ops on B items of T frames (C = 64 channels), built with T
+// symbolic (Dim::T(), compiled for a maximum) or a plain number (compiled for exactly T).
+// The choices depend on `seed` only, so both builds are the same graph.
+struct SeqGraph {
+  static constexpr int64_t B = 2, C = 64, S = 16;
+  std::shared_ptr<g::Graph> G;
+  g::TId in = -1;
+  std::vector<g::TId> outs;
+  std::vector<std::vector<float>> keep;
+
+  const float* w(size_t n, std::mt19937& rng, float scale, float lo = 0) {
+    std::vector<float> v = rnd(n, uint32_t(rng()), scale);
+    for (float& x : v) x += lo;
+    keep.push_back(std::move(v));
+    return keep.back().data();
+  }
+
+  SeqGraph(uint32_t seed, g::Dim T, int64_t max_frames) {
+    G = max_frames ? std::make_shared<g::Graph>(max_frames) : std::make_shared<g::Graph>();
+    std::mt19937 rng(seed);
+    const g::Dim BT = B * T;
+    in = G->input("x", BT, C);
+    g::TId cur = in;
+    std::vector<g::TId> live{in};
+    // (several draws in one call's arguments happen in an unspecified but, for this binary,
+    // fixed order: both builds draw the same numbers)
+    auto lin = [&](g::TId x, int64_t N, k::Act a, g::TId res = -1) {
+      const float* W = w(size_t(N * G->t(x).cols), rng, 0.15f);
+      return G->linear(x, W, N, w(size_t(N), rng, 0.1f), a, res);
+    };
+    const int n = 4 + int(rng() % 6);
+    for (int i = 0; i < n; ++i) {
+      switch (rng() % 11) {
+        case 0:
+          cur = lin(cur, C, rng() % 2 ? k::Act::gelu : k::Act::none,
+                    rng() % 2 ? live[rng() % live.size()] : -1);
+          break;
+        case 1: {
+          g::TId ss = G->constant("ss", rnd(size_t(B * 2 * C), uint32_t(rng()), 0.5f), B, 2 * C);
+          cur = G->adaln(cur, ss, T, 1e-6f, rng() % 2 == 0);
+          break;
+        }
+        case 2: {  // attention over a fused QKV, key padding from the valid lengths
+          g::TId qkv = lin(cur, 3 * C, k::Act::none);
+          k::AttnDesc d;
+          d.B = B;
+          d.H = 4;
+          d.dh = C / 4;
+          d.zero_attn = rng() % 2 == 0;
+          cur = G->attention(G->view(qkv, 0, BT, 0, C), G->view(qkv, 0, BT, C, C),
+                             G->view(qkv, 0, BT, 2 * C, C), d, g::IntSlot::valid);
+          break;
+        }
+        case 3: {  // interleave with an earlier tensor, mix at 2T, split-sum back
+          g::TId X = G->interleave(cur, live[rng() % live.size()], B, T);
+          if (rng() % 2)
+            X = G->token_shift(X, B, 2 * T, 64, 1);
+          else
+            X = lin(X, 2 * C, k::Act::silu);
+          g::TId ab = G->split_sum(X, B, T);
+          g::TId a = G->view(ab, 0, BT, 0, C), b = G->view(ab, BT, BT, 0, C);
+          cur = rng() % 3 == 0 ? G->add(a, b, 1, -0.5f) : G->copy(rng() % 2 ? a : b);
+          break;
+        }
+        case 4:
+          cur = G->zero_padded(cur, B, T, g::IntSlot::valid);
+          break;
+        case 5: {
+          const int64_t kw = rng() % 2 ? 3 : 1;
+          cur = G->conv1d(cur, B, T, w(size_t(C * C * kw), rng, 0.1f), C, kw, 1,
+                          w(size_t(C), rng, 0.1f), k::Act::none, rng() % 2 ? cur : -1);
+          break;
+        }
+        case 6:
+          cur = G->dwconv(cur, B, T, w(size_t(C * 4), rng, 0.4f), 4, w(size_t(C), rng, 0.1f),
+                          rng() % 2 == 0, rng() % 2 == 0);
+          break;
+        case 7: {
+          g::TId r = lin(cur, C, k::Act::none), kk = lin(cur, C, k::Act::none);
+          g::TId v = lin(cur, C, k::Act::none), dec = lin(cur, C, k::Act::none);
+          cur = G->wkv6(r, kk, v, dec, w(size_t(C), rng, 0.5f), B, T, 64, rng() % 2 == 0);
+          break;
+        }
+        case 8: {
+          g::TId delta = lin(cur, C, k::Act::none), dbc = lin(cur, 2 * S, k::Act::none);
+          cur = G->scan(cur, delta, G->view(dbc, 0, BT, 0, S), G->view(dbc, 0, BT, S, S),
+                        live[rng() % live.size()], w(size_t(C), rng, 0.5f),
+                        w(size_t(C * S), rng, 0.4f, -0.6f), w(size_t(C), rng, 1.0f), B, T,
+                        rng() % 2 == 0);
+          break;
+        }
+        case 9: {  // the frames of item 1: a view starting at row T
+          g::TId one = G->copy(G->view(cur, T, T, 0, C), "item1");
+          G->mark_output(one);
+          outs.push_back(one);
+          break;
+        }
+        default:
+          cur = G->layernorm(cur, nullptr, nullptr, 1e-5f);
+          break;
+      }
+      live.push_back(cur);
+    }
+    g::TId last = G->pick_rows(cur, B, T, "last_valid");
+    G->mark_output(cur);
+    G->mark_output(last);
+    outs.push_back(cur);
+    outs.push_back(last);
+  }
+};
+
+// Runs at Tp frames: input rows b*Tp + t, valid lengths Tp - b (at least 1), picks each
+// item's last valid frame. Returns every output, concatenated.
+std::vector<float> run_seq(g::Program& p, const SeqGraph& sg, const std::vector<float>& x,
+                           int64_t Tp) {
+  std::copy(x.begin(), x.begin() + Tp * SeqGraph::B * SeqGraph::C, p.data(sg.in));
+  std::vector<int32_t> valid(SeqGraph::B), pick(SeqGraph::B);
+  for (int64_t b = 0; b < SeqGraph::B; ++b) {
+    valid[size_t(b)] = int32_t(std::max<int64_t>(1, Tp - b));
+    pick[size_t(b)] = valid[size_t(b)] - 1;
+  }
+  p.set_ints(g::IntSlot::valid, valid.data(), valid.size());
+  p.set_ints(g::IntSlot::pick, pick.data(), pick.size());
+  p.run();
+  std::vector<float> all;
+  for (g::TId o : sg.outs) {
+    const g::Tensor& t = p.tensor(o);
+    const float* y = p.data(o);
+    for (int64_t r = 0; r < t.rows; ++r) all.insert(all.end(), y + r * t.ld, y + r * t.ld + t.cols);
+  }
+  return all;
+}
+
+}  // namespace
+
+// A random graph compiled once for T_max runs at shorter T' and gives what the same graph
+// built and compiled for exactly T' gives; the T_max plan stays sound at every T'.
+TEST(Graph, RandomSequenceGraphsRunAtShorterFrames) {
+  const int64_t Tmax = 13;
+  for (uint32_t trial = 0; trial < 24; ++trial) {
+    SeqGraph big(1000 + trial, g::Dim::T(), Tmax);
+    g::Program p(big.G, {});
+    // x for T' is the first T' rows of x_max's items; written compact (item b at row b*T')
+    std::vector<float> xmax = rnd(size_t(SeqGraph::B * Tmax * SeqGraph::C), trial + 7);
+    for (int64_t Tp : {Tmax, int64_t(1), int64_t(7), int64_t(2), Tmax - 1}) {
+      std::vector<float> x(size_t(SeqGraph::B * Tp * SeqGraph::C));
+      for (int64_t b = 0; b < SeqGraph::B; ++b)
+        std::copy(xmax.begin() + b * Tmax * SeqGraph::C,
+                  xmax.begin() + (b * Tmax + Tp) * SeqGraph::C, x.begin() + b * Tp * SeqGraph::C);
+      p.set_frames(Tp);
+      ASSERT_EQ(p.frames(), Tp);
+      ASSERT_EQ(p.check_plan(), "") << "trial " << trial << ", T' = " << Tp;
+      std::vector<float> got = run_seq(p, big, x, Tp);
+      SeqGraph exact(1000 + trial, g::Dim(Tp), 0);
+      g::Program q(exact.G, {});
+      std::vector<float> want = run_seq(q, exact, x, Tp);
+      ASSERT_EQ(got.size(), want.size()) << "trial " << trial << ", T' = " << Tp;
+      EXPECT_LE(test::rel_err(got, want), 1e-6) << "trial " << trial << ", T' = " << Tp;
+      // at T' = T_max the program is the one compiled directly: the same bytes
+      if (Tp == Tmax) {
+        EXPECT_EQ(got, want) << "trial " << trial;
+      }
+    }
+  }
+}
+
+TEST(Graph, FramesAreCheckedAndAffine) {
+  const g::Dim T = g::Dim::T();
+  EXPECT_EQ((2 * (3 * T + 1) - T).str(), "5T+2");
+  EXPECT_EQ((2 * T + 1).at(10), 21);
+  auto G = std::make_shared<g::Graph>(8);
+  g::TId x = G->input("x", 2 * T, 16);
+  EXPECT_EQ(G->t(x).rows, 16);
+  EXPECT_THROW(G->view(x, T + 1, T, 0, 16), Error);  // past the end at every T
+  EXPECT_THROW(G->input("shrinks", 20 - T, 4), Error);
+  EXPECT_THROW(G->input("empty at T = 1", T - 1, 4), Error);
+  EXPECT_THROW(g::Graph().input("no max", T, 4), Error);
+  g::TId y = G->act(G->view(x, T, T, 0, 16), k::Act::silu);
+  G->mark_output(y);
+  g::Program p(G, {});
+  EXPECT_EQ(p.frames(), 8);
+  EXPECT_THROW(p.set_frames(0), Error);
+  EXPECT_THROW(p.set_frames(9), Error);
+  EXPECT_NE(p.check_plan(9), "");
+  p.set_frames(3);
+  EXPECT_EQ(p.tensor(y).rows, 3);
+  for (int i = 0; i < 6; ++i) p.data(x)[i * 16] = float(i);
+  p.run();
+  EXPECT_FLOAT_EQ(p.data(y)[0], silu(3.0f));  // row T' of x is item 1's first row
+  EXPECT_FLOAT_EQ(p.data(y)[2 * 16], silu(5.0f));
+  g::Program none(std::make_shared<g::Graph>(), {});
+  EXPECT_THROW(none.set_frames(1), Error);
+}
+
+TEST(Graph, SetFramesAndRunDoNotAllocate) {
+  if (!alloc::hooks_active()) GTEST_SKIP() << "allocation hooks are off under the sanitizers";
+  SeqGraph sg(1003, g::Dim::T(), 13);
+  g::Program p(sg.G, {});
+  std::vector<float> x = rnd(size_t(SeqGraph::B * 13 * SeqGraph::C), 5);
+  run_seq(p, sg, x, 13);                         // warm-up
+  std::vector<int32_t> valid{1, 1}, pick{0, 0};  // within every T' below
+  alloc::reset();
+  alloc::enable(true);
+  for (int64_t Tp : {5, 13, 1, 3}) {
+    p.set_frames(Tp);
+    p.set_ints(g::IntSlot::valid, valid.data(), valid.size());
+    p.set_ints(g::IntSlot::pick, pick.data(), pick.size());
+    p.run();
+  }
   alloc::enable(false);
   EXPECT_EQ(alloc::count(), 0u);
 }
