@@ -20,6 +20,11 @@ Sampler::Sampler(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T, i
   valid_.resize(size_t(net_->batch()));
 }
 
+void Sampler::set_frames(int64_t T) {
+  net_->set_frames(T);
+  T_ = T;
+}
+
 // x0 = s * net(x, t, cond) + (1 - s) * net(x, t, 0); the network's cond input already holds
 // [cond; 0] (set by sample()).
 void Sampler::predict_x0(const float* x, int32_t t, double cfg, float* out) {

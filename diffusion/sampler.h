@@ -27,8 +27,14 @@ struct SampleOptions {
 class Sampler {
  public:
   // B prompts of T frames, K ddim steps; cfg: run the unconditional half (2B network batch).
+  // T is the maximum: set_frames picks a shorter length for the following samples.
   Sampler(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T, int steps, bool cfg,
           const g::CompileOptions& opt = {});
+  // Frames of the following sample() / predict_x0() calls, 1 <= T <= max_frames(); the
+  // arrays they take are then (B, T, 524). No allocation, no recompiling.
+  void set_frames(int64_t T);
+  int64_t frames() const { return T_; }
+  int64_t max_frames() const { return net_->max_frames(); }
   // cond: (B, 768); x_T: (B, T, 524) initial noise; out: (B, T, 524), the final x0.
   // valid: B valid frame counts or null. Returns false when cancelled.
   bool sample(const float* cond, const float* x_T, float* out, const SampleOptions& o,

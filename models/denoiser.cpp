@@ -31,7 +31,8 @@ struct Ctx {
   g::Graph& G;
   const ModelFile& m;
   const ModelConfig& c;
-  int64_t B, T;
+  int64_t B;
+  g::Dim T;     // the frame count, symbolic: the graph runs at any T' <= the compiled maximum
   g::TId semb;  // SiLU(emb), (B, C)
   const float* w(const std::string& name) const { return m.f32("decoder.net." + name); }
   // Linear(SiLU(emb)) of an AdaLN: (B, 2 * width) = [scale | shift]
@@ -58,15 +59,15 @@ g::TId lpa_local(Ctx& x, const std::string& p, int block, g::TId a, g::TId ss1, 
 
 // Transformer mixer: h1 = X + MHA(AdaLN(X)), add_zero_attn, key padding over 2*valid rows.
 g::TId mix_transformer(Ctx& x, const std::string& p, g::TId X) {
-  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T, R = x.B * N;
+  const int64_t D = 2 * x.c.latent_dim;
+  const g::Dim N = 2 * x.T, R = x.B * N;
   g::TId n1 =
       x.G.adaln(X, x.ada_ss(p + "sa_block.norm.", D), N, kAdaEps, false, p + "sa_block.norm");
   std::string a = p + "sa_block.attention.";
   g::TId qkv = x.G.linear(n1, x.w(a + "in_proj_weight"), 3 * D, x.w(a + "in_proj_bias"),
                           k::Act::none, -1, a + "qkv");
   k::AttnDesc d;
-  d.B = x.B;
-  d.Nq = d.Nk = N;
+  d.B = x.B;  // Nq = Nk = N, from the rows of q and k
   d.H = x.c.num_heads;
   d.dh = D / d.H;
   d.zero_attn = true;
@@ -80,7 +81,8 @@ g::TId mix_transformer(Ctx& x, const std::string& p, g::TId X) {
 // RWKV-6 time mix (mixers.md): h1 = X + att(AdaLN_att(X)).
 g::TId mix_rwkv(Ctx& x, const std::string& p, g::TId X) {
   g::Graph& G = x.G;
-  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T, hs = 64;
+  const int64_t D = 2 * x.c.latent_dim, hs = 64;
+  const g::Dim N = 2 * x.T;
   const std::string a = p + "att.";
   g::TId h = G.adaln(X, x.ada_ss(p + "att_norm.", D), N, kAdaEps, false, p + "att_norm");
   // xx = shift(x) - x; xxx = x + xx * maa_x; m = tanh(xxx @ maa_w1)  (5 x 32)
@@ -120,7 +122,8 @@ g::TId mix_rwkv(Ctx& x, const std::string& p, g::TId X) {
 // RWKV channel mix: out = Y + ffn(AdaLN_ffn(Y)).
 g::TId ffn_rwkv(Ctx& x, const std::string& p, g::TId Y) {
   g::Graph& G = x.G;
-  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T;
+  const int64_t D = 2 * x.c.latent_dim;
+  const g::Dim N = 2 * x.T;
   const std::string f = p + "ffn.";
   g::TId h = G.adaln(Y, x.ada_ss(p + "ffn_norm.", D), N, kAdaEps, false, p + "ffn_norm");
   // xk = x * mix_k + xx * (1 - mix_k) = xx + (x - xx) * mix_k
@@ -139,7 +142,8 @@ g::TId ffn_rwkv(Ctx& x, const std::string& p, g::TId Y) {
 // Mamba-1 mixer, bidirectional (or causal): h1 = X + out_proj((y_f + y_b) / 2).
 g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
   g::Graph& G = x.G;
-  const int64_t D = 2 * x.c.latent_dim, N = 2 * x.T, R = x.B * N;
+  const int64_t D = 2 * x.c.latent_dim;
+  const g::Dim N = 2 * x.T, R = x.B * N;
   const std::string q = p + "mixer.";
   const auto& ip = x.m.shape("decoder.net." + q + "in_proj.weight");
   const int64_t di = ip[0] / 2;
@@ -178,7 +182,7 @@ g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
 
 // Transformer FFN: out = Y + linear2(gelu(linear1(AdaLN(Y)))).
 // `who` only names the nodes (InterGen runs the same weights once per person).
-g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, int64_t rows_per_item, int64_t width,
+g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, g::Dim rows_per_item, int64_t width,
                        g::TId ss, const std::string& who = "") {
   const std::string f = p + "ffn.", nm = p + who + "ffn.";
   g::TId h = x.G.adaln(Y, ss, rows_per_item, kAdaEps, false, nm + "norm");
@@ -197,17 +201,18 @@ g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, int64_t rows_per_
 void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
   const ModelFile& m = *model_;
   const ModelConfig& c = m.config();
-  Ctx x{G, m, c, B_, T_, semb};
-  const int64_t C = C_, BT = B_ * T_;
+  const g::Dim T = g::Dim::T(), BT = B_ * T;
+  Ctx x{G, m, c, B_, T, semb};
+  const int64_t C = C_;
   for (int64_t i = 0; i < c.num_layers; ++i) {
     const std::string p = "blocks." + std::to_string(i) + ".";
-    g::TId X = G.interleave(a, b, B_, T_, p + "interleave");
+    g::TId X = G.interleave(a, b, B_, T, p + "interleave");
     g::TId h1 = c.mixer == "rwkv"    ? mix_rwkv(x, p, X)
                 : c.mixer == "mamba" ? mix_mamba(x, p, X)
                                      : mix_transformer(x, p, X);
     g::TId Y = h1;
     if (c.lpa) {
-      g::TId gs = G.split_sum(h1, B_, T_, p + "lpa.global");
+      g::TId gs = G.split_sum(h1, B_, T, p + "lpa.global");
       const std::string cp = p + "conv.blocks.0.";
       g::TId ss1 = i > 0 ? x.ada_ss(cp + "norm1.", C) : -1;
       g::TId ss2 = x.ada_ss(cp + "norm2.", C);
@@ -223,12 +228,12 @@ void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
         f[s] = G.linear(gp, wg, C, x.w(p + "linear.bias"), k::Act::none, -1, nm + ".global");
         f[s] = G.linear(s ? lb : la, wloc, C, nullptr, k::Act::none, f[s], nm + ".local");
       }
-      Y = G.interleave(f[0], f[1], B_, T_, p + "lpa.interleave");
+      Y = G.interleave(f[0], f[1], B_, T, p + "lpa.interleave");
     }
     g::TId out = c.mixer == "rwkv"
                      ? ffn_rwkv(x, p, Y)
-                     : ffn_transformer(x, p, Y, 2 * T_, 2 * C, x.ada_ss(p + "ffn.norm.", 2 * C));
-    g::TId ab = G.split_sum(out, B_, T_, p + "split_sum");
+                     : ffn_transformer(x, p, Y, 2 * T, 2 * C, x.ada_ss(p + "ffn.norm.", 2 * C));
+    g::TId ab = G.split_sum(out, B_, T, p + "split_sum");
     a = G.view(ab, 0, BT, 0, C);
     b = G.view(ab, BT, BT, 0, C);
   }
@@ -240,11 +245,11 @@ void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
 void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
   const ModelFile& m = *model_;
   const ModelConfig& c = m.config();
-  Ctx x{G, m, c, B_, T_, semb};
-  const int64_t C = C_, BT = B_ * T_;
+  const g::Dim T = g::Dim::T(), BT = B_ * T;
+  Ctx x{G, m, c, B_, T, semb};
+  const int64_t C = C_;
   k::AttnDesc d;
-  d.B = B_;
-  d.Nq = d.Nk = T_;
+  d.B = B_;  // Nq = Nk = T, from the rows of q and k
   d.H = c.num_heads;
   d.dh = C / d.H;
   d.zero_attn = true;
@@ -261,14 +266,14 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
     g::TId in[2] = {a, b};
     for (int s = 0; s < 2; ++s) {
       std::string nm = ca + (s ? "kv_b" : "kv_a");
-      g::TId ny = G.adaln(in[s], ss_xf, T_, kAdaEps, false, nm + ".xf_norm");
+      g::TId ny = G.adaln(in[s], ss_xf, T, kAdaEps, false, nm + ".xf_norm");
       kv[s] = G.linear(ny, ca_w + C * C, 2 * C, ca_b + C, k::Act::none, -1, nm);
     }
     g::TId out[2];
     for (int s = 0; s < 2; ++s) {
       std::string who = s ? "b." : "a.";
       g::TId xs = in[s];
-      g::TId n1 = G.adaln(xs, ss_sa, T_, kAdaEps, false, sa + who + "norm");
+      g::TId n1 = G.adaln(xs, ss_sa, T, kAdaEps, false, sa + who + "norm");
       g::TId qkv = G.linear(n1, x.w(sa + "attention.in_proj_weight"), 3 * C,
                             x.w(sa + "attention.in_proj_bias"), k::Act::none, -1, sa + who + "qkv");
       g::TId att =
@@ -277,7 +282,7 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
       g::TId h1 =
           G.linear(att, x.w(sa + "attention.out_proj.weight"), C,
                    x.w(sa + "attention.out_proj.bias"), k::Act::none, xs, sa + who + "out_proj");
-      g::TId nq = G.adaln(h1, ss_ca, T_, kAdaEps, false, ca + who + "norm");
+      g::TId nq = G.adaln(h1, ss_ca, T, kAdaEps, false, ca + who + "norm");
       g::TId q = G.linear(nq, ca_w, C, ca_b, k::Act::none, -1, ca + who + "q");
       g::TId o = kv[1 - s];
       g::TId att2 = G.attention(q, G.view(o, 0, BT, 0, C), G.view(o, 0, BT, C, C), d,
@@ -285,7 +290,7 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
       g::TId h2 =
           G.linear(att2, x.w(ca + "attention.out_proj.weight"), C,
                    x.w(ca + "attention.out_proj.bias"), k::Act::none, h1, ca + who + "out_proj");
-      out[s] = ffn_transformer(x, p, h2, T_, C, ss_ff, who);
+      out[s] = ffn_transformer(x, p, h2, T, C, ss_ff, who);
     }
     a = out[0];
     b = out[1];
@@ -294,15 +299,16 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b, g::TId semb) {
 
 Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
                    const g::CompileOptions& opt)
-    : model_(std::move(model)), B_(B), T_(T) {
+    : model_(std::move(model)), B_(B), T_(T), T_max_(T) {
   const ModelFile& m = *model_;
   const ModelConfig& c = m.config();
   C_ = c.latent_dim;
   P_ = c.motion_dim;
   if (T < 1 || T > c.max_len) throw Error("frames must be 1 to " + std::to_string(c.max_len));
-  const int64_t C = C_, BT = B_ * T_;
+  const int64_t C = C_;
+  const g::Dim BT = B_ * g::Dim::T();
   auto w = [&](const std::string& n) { return m.f32("decoder.net." + n); };
-  auto G = std::make_shared<g::Graph>();
+  auto G = std::make_shared<g::Graph>(T_max_);  // sizes follow T; compiled at the maximum
   x_ = G->input("x", BT, 2 * P_);
   temb_ = G->input("pe[t]", B_, C);
   cond_ = G->input("cond", B_, c.clip_width);
@@ -314,12 +320,11 @@ Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
   g::TId emb = G->linear(cond_, w("text_embed.weight"), C, w("text_embed.bias"), k::Act::none, te,
                          "text_embed");
   g::TId semb = G->act(emb, k::Act::silu, "silu(emb)");
-  // a = motion_embed(x[..., :262]) + pe[:T], b likewise (shared weights)
-  pe_ = w("sequence_pos_encoder.pe");
-  std::vector<float> pe(static_cast<size_t>(BT * C));
-  for (int64_t bb = 0; bb < B_; ++bb)
-    std::memcpy(&pe[size_t(bb * T_ * C)], pe_, sizeof(float) * T_ * C);
-  g::TId pet = G->constant("pe[:T]", std::move(pe), BT, C);
+  // a = motion_embed(x[..., :262]) + pe[:T], b likewise (shared weights). pe[:T] tiled for
+  // the B items depends on T: an input, filled by set_frames.
+  seq_pe_ = w("sequence_pos_encoder.pe");
+  pe_tiled_ = G->input("pe[:T]", BT, C);
+  const g::TId pet = pe_tiled_;
   g::TId a = G->linear(G->view(x_, 0, BT, 0, P_), w("motion_embed.weight"), C,
                        w("motion_embed.bias"), k::Act::none, pet, "motion_embed.a");
   g::TId b = G->linear(G->view(x_, 0, BT, P_, P_), w("motion_embed.weight"), C,
@@ -338,6 +343,17 @@ Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
   prog_ = std::make_unique<g::Program>(G, opt);
   valid_.assign(size_t(B_), int32_t(T_));
   valid2_.assign(size_t(B_), int32_t(2 * T_));
+  set_frames(T_max_);
+}
+
+void Denoiser::set_frames(int64_t T) {
+  if (T < 1 || T > T_max_)
+    throw Error("frames must be 1 to " + std::to_string(T_max_) + " (the compiled maximum)");
+  prog_->set_frames(T);
+  T_ = T;
+  float* pe = prog_->data(pe_tiled_);
+  for (int64_t b = 0; b < B_; ++b)
+    std::memcpy(pe + b * T * C_, seq_pe_, sizeof(float) * size_t(T * C_));
   set_lengths(nullptr);
 }
 
