@@ -233,6 +233,7 @@ class Program {
   // Frame count of the following runs: 1 <= frames <= graph().max_frames() (compiled at the
   // maximum). Re-evaluates every T-dependent size; inputs and outputs are then stored
   // compactly for `frames` (item b from row b * frames). No allocation, no re-planning.
+  // The IntSlots stay the caller's (per run): valid lengths and picks must fit `frames`.
   void set_frames(int64_t frames);
   int64_t frames() const { return frames_; }
 

@@ -18,9 +18,11 @@
  *     the calling thread to tm_options.threads for its duration and restores it afterwards.
  *   - Nothing passed in crashes the library: NULL pointers, bad sizes and bad files give an
  *     error code, and every C++ exception is caught at this boundary.
- *   - A context compiles its sampler for the last (batch, frames, steps, guidance on/off) it
- *     was called with and reuses it while those stay the same: repeated calls do not
- *     recompile and the sampling loop allocates nothing.
+ *   - A context compiles its sampler for the last (batch, steps, guidance on/off) it was
+ *     called with and a frame count, and reuses it while those stay the same and the frames
+ *     requested are at most the compiled count (a shorter motion runs on the same program and
+ *     gives the bytes a fresh compile would): repeated calls do not recompile and the
+ *     sampling loop allocates nothing.
  *   - The same model, seed, options and thread count give the same bytes on every call.
  *   - Strings are UTF-8 and NUL-terminated. Output buffers are owned by the caller.
  */

@@ -270,8 +270,17 @@ TEST(CApi, DeterministicAndCached) {
   for (float v : a) ASSERT_TRUE(std::isfinite(v));
   EXPECT_NE(a, gen(x.c, "a person jumps", 12));  // the seed matters
   EXPECT_NE(a, gen(x.c, "a person sits", 11));   // the text matters
-  // Another shape recompiles; coming back gives the same bytes again.
-  EXPECT_EQ(gen(x.c, "a person jumps", 11, false, 9).size(), size_t(9) * 524);
+  // A shorter motion runs on the sampler compiled for 16 frames and gives the bytes of a
+  // context that compiles for 9; coming back gives the same bytes again, and a longer one
+  // recompiles.
+  std::vector<float> short9 = gen(x.c, "a person jumps", 11, false, 9);
+  EXPECT_EQ(short9.size(), size_t(9) * 524);
+  {
+    Ctx fresh;
+    EXPECT_EQ(short9, gen(fresh.c, "a person jumps", 11, false, 9));
+  }
+  EXPECT_EQ(a, gen(x.c, "a person jumps", 11));
+  EXPECT_EQ(gen(x.c, "a person jumps", 11, false, 20).size(), size_t(20) * 524);
   EXPECT_EQ(a, gen(x.c, "a person jumps", 11));
   // A second context of the same model, opened from memory (copied: the buffer is freed first).
   std::ifstream f(model_path(), std::ios::binary);

@@ -28,7 +28,8 @@ struct tm_context {
   tmo::g::CompileOptions copt;
   std::unique_ptr<tmo::TextEncoder> enc;  // compiled for enc_batch prompts
   int64_t enc_batch = 0;
-  std::unique_ptr<tmo::diff::Sampler> sampler;  // compiled for (sB, sT, s_steps, s_cfg)
+  // compiled for (sB, s_steps, s_cfg) and at most sT frames (it serves any shorter length)
+  std::unique_ptr<tmo::diff::Sampler> sampler;
   int64_t sB = 0, sT = 0;
   int s_steps = 0;
   bool s_cfg = false;
@@ -183,13 +184,14 @@ tm_status generate(tm_context* c, const char* const* texts, int n, int frames, u
     std::vector<float> cond = encode(c, texts, n);
     c->noise.resize(size_t(B * T * F));
     tmo::diff::Rng(seed).normal(c->noise.data(), B * T * F);
-    if (!c->sampler || c->sB != B || c->sT != T || c->s_steps != c->opt.steps ||
+    if (!c->sampler || c->sB != B || c->sT < T || c->s_steps != c->opt.steps ||
         c->s_cfg != use_cfg) {
       c->sampler.reset();  // free the old one before compiling the new one
       c->sampler =
           std::make_unique<tmo::diff::Sampler>(c->model, B, T, c->opt.steps, use_cfg, c->copt);
       c->sB = B, c->sT = T, c->s_steps = c->opt.steps, c->s_cfg = use_cfg;
     }
+    c->sampler->set_frames(T);  // a program compiled for more frames runs T as they are
     tmo::diff::SampleOptions so;
     so.cfg = cfg;
     so.eta = c->opt.eta;
