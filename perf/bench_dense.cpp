@@ -67,24 +67,32 @@ BENCHMARK(matmul_bf16)->TMO_MM_ARGS;
 BENCHMARK(matmul_onednn_f32)->TMO_MM_ARGS;
 BENCHMARK(matmul_onednn_bf16)->TMO_MM_ARGS;
 
-void attention(benchmark::State& st) {
+// Attention on slices of a fused QKV buffer, zero_attn, key padding (every key valid: the
+// models' full-length case). Shapes: TIMotion (B 2, 2T = 420 interleaved tokens, 16 heads
+// x 64) and InterGen (B 2, T = 210, 8 heads x 128; its self- and cross-attention alike).
+void attention_shape(benchmark::State& st, int64_t N, int64_t H, int64_t dh) {
   set_threads();
   k::AttnDesc d;
   d.B = 2;
-  d.Nq = d.Nk = 420;
-  d.H = 16;
-  d.dh = 64;
+  d.Nq = d.Nk = N;
+  d.H = H;
+  d.dh = dh;
   d.zero_attn = true;
-  d.ldq = d.ldk = d.ldv = 3 * 1024;  // slices of a fused QKV buffer
-  std::vector<float> qkv = rnd(size_t(d.B * d.Nq * 3 * 1024), 4), o(size_t(d.B * d.Nq * 1024));
+  const int64_t hd = H * dh;
+  d.ldq = d.ldk = d.ldv = 3 * hd;
+  std::vector<float> qkv = rnd(size_t(d.B * d.Nq * 3 * hd), 4), o(size_t(d.B * d.Nq * hd));
+  const std::vector<int32_t> valid(size_t(d.B), int32_t(N));
   for (auto _ : st) {
-    k::attention(d, qkv.data(), qkv.data() + 1024, qkv.data() + 2048, o.data(), nullptr);
+    k::attention(d, qkv.data(), qkv.data() + hd, qkv.data() + 2 * hd, o.data(), valid.data());
     benchmark::ClobberMemory();
   }
   st.counters["FLOP/s"] = benchmark::Counter(4.0 * d.B * d.H * d.Nq * d.Nk * d.dh,
                                              benchmark::Counter::kIsIterationInvariantRate);
 }
+void attention(benchmark::State& st) { attention_shape(st, 420, 16, 64); }
+void attention_intergen(benchmark::State& st) { attention_shape(st, 210, 8, 128); }
 BENCHMARK(attention)->UseRealTime();
+BENCHMARK(attention_intergen)->UseRealTime();
 
 void layernorm(benchmark::State& st) {
   set_threads();
