@@ -1,14 +1,19 @@
 // Attention templated on the xsimd architecture: flash-attention style blocking.
-// For one (item b, head h, rows n0..n1) task, K^T (dh x Nkp, zero-padded) and, if dh is not
-// a multiple of the vector width, V (Nk x dhp) are packed once into thread-local scratch.
-// Then per tile of MR query rows and per block of KB = 64 keys:
-//   S[i][j]  = (scale q[n0+i]) . k[j0+j]           (Tile microkernel, q broadcast, K^T rows)
-//   masked:  S = -inf for keys j >= lim_i (kv_valid, causal)
-//   m_i'     = max(m_i, max_j S[i][j]);  alpha = exp(m_i - m_i')
-//   P[i][j]  = exp(S[i][j] - m_i');  l_i = alpha l_i + sum_j P[i][j];  O_i = alpha O_i + P V
-// starting from m = -inf, l = 0, O = 0 — or, with zero_attn, from the extra zero logit:
-// m = 0, l = exp(0) = 1, O = 0 (its value is zero). Finally o = O / l (0 if l = 0: a row
-// whose keys are all masked and no zero key).
+// For one (item b, head h, rows n0..n1) task, K^T (dh x Nkp, zero-padded) and V (Nk x dhp,
+// zero-padded) are packed once into thread-local scratch. The logits are kept in base 2:
+// q is scaled by scale * log2(e), so that exp(scale q.k - c) = 2^(S - c log2(e)). Then per
+// tile of MR query rows and per block of KB = 64 keys:
+//   S[i][j]  = (scale log2(e) q[n0+i]) . k[j0+j]    (Tile microkernel, q broadcast, K^T rows)
+//   masked:  S = -inf for keys j >= lim_i (kv_valid, causal; only in a row's last block)
+//   P[i][j]  = 2^(S[i][j] - m_i);  L_i += P[i][.] (lane-wise);  O_i += P V
+// The offset m_i need not be the running maximum, only >= it minus kSlack (so P <= 2^kSlack,
+// far from overflow; softmax is invariant to it): it is raised to the maximum only when a
+// block holds an S > m_i + kSlack, and then L_i, z_i and O_i are scaled by
+// alpha = 2^(m_old - m_new). That check is one compare per row and block, not a horizontal
+// maximum, an exp and a rescale of O each time.
+// Start: m = -inf, z = 0, L = 0, O = 0 — or, with zero_attn, the extra zero logit: m = 0,
+// z = 2^0 = 1 (its weight), O = 0 (its value is zero). Finally l = hadd(L) + z, o = O / l
+// (0 if l = 0: a row whose keys are all masked and no zero key).
 #pragma once
 #include <algorithm>
 #include <cmath>
@@ -22,6 +27,37 @@
 namespace tmo::k::detail {
 
 constexpr int64_t kKeyBlock = 64;
+constexpr float kSlack = 8.f;  // P <= 2^kSlack before m is raised (see above)
+constexpr float kLog2e = 1.44269504088896341f;
+
+// 2^x for the softmax: x <= 2^7 here (x = S - m <= kSlack); 0 for x < -126 and x = -inf
+// (results below 2^-126 are flushed: they are < 1e-38 of the row's sum, which is >= 1); NaN
+// stays NaN. Within 1 ulp of the exact 2^x (checked against the exact value on [-126, 8]):
+//   n = round(x), r = x - n in [-1/2, 1/2] (exact), 2^r = 1 + r P5(r) (Cephes' exp2f
+//   minimax polynomial), 2^x = 2^r 2^n (AVX-512: scalef; else n + 127 in the exponent bits).
+template <class A>
+inline xsimd::batch<float, A> exp2_softmax(xsimd::batch<float, A> x) {
+  using B = xsimd::batch<float, A>;
+  const B n = xsimd::nearbyint(x), r = x - n;
+  B p = xsimd::fma(B(1.535336188319500e-4f), r, B(1.339887440266574e-3f));
+  p = xsimd::fma(p, r, B(9.618437357674640e-3f));
+  p = xsimd::fma(p, r, B(5.550332471162809e-2f));
+  p = xsimd::fma(p, r, B(2.402264791363012e-1f));
+  p = xsimd::fma(p, r, B(6.931472028550421e-1f));
+  p = xsimd::fma(p, r, B(1.f));
+#if defined(__AVX512F__)
+  if constexpr (B::size == 16) {
+    // not x < -126 (NaN passes): p 2^n, else 0
+    const __mmask16 keep = _mm512_cmp_ps_mask(x, _mm512_set1_ps(-126.f), _CMP_NLT_UQ);
+    return _mm512_maskz_scalef_ps(keep, p, n);
+  } else
+#endif
+  {
+    using I = xsimd::batch<int32_t, A>;
+    const B scale = xsimd::bitwise_cast<B>((xsimd::to_int(n) + I(127)) << 23);
+    return xsimd::select(x < B(-126.f), B(0.f), p * scale);
+  }
+}
 
 struct AttnScratch {
   std::vector<float> kt, vp, s, o, q;
@@ -34,6 +70,7 @@ struct AttnScratch {
 template <class A, int NVmax>
 struct Attn {
   using B = xsimd::batch<float, A>;
+  using I = xsimd::batch<int32_t, A>;
   static constexpr int64_t W = B::size;
 
   // acc(c, ldc: MR x cols) (+)= a(MR x K) b(K x cols), cols a multiple of W, chunks of NVmax.
@@ -70,26 +107,46 @@ struct Attn {
     }
   }
 
+  // p[idx[0]], ..., p[idx[W-1]] (xsimd 8's AVX-512 gather inserts lane by lane)
+  static B gather(const float* p, I idx) {
+#if defined(__AVX512F__)
+    if constexpr (W == 16) return _mm512_i32gather_ps(idx, p, 4);
+#endif
+    return B::gather(p, idx);
+  }
+
   // MR query rows n..n+MR-1 of item b, head h.
   template <int MR>
   static void rows(const AttnDesc& d, const float* q, const float* v, int64_t ldv, float* o,
                    int64_t b, int64_t h, int64_t n, int64_t nk, int64_t dhp, AttnScratch& s) {
     const int64_t dh = d.dh, Nkp = (nk + kKeyBlock - 1) / kKeyBlock * kKeyBlock;
     int64_t lim[MR], maxlim = 0;
-    float m[MR], l[MR];
+    float m[MR], z[MR];
+    B L[MR];
     for (int i = 0; i < MR; ++i) {
       lim[i] = d.causal ? std::min(nk, n + i + 1) : nk;
       maxlim = std::max(maxlim, lim[i]);
       m[i] = d.zero_attn ? 0.f : -INFINITY;
-      l[i] = d.zero_attn ? 1.f : 0.f;
+      z[i] = d.zero_attn ? 1.f : 0.f;
+      L[i] = B(0.f);
     }
     float* O = s.o.data();
     float* S = s.s.data();
-    float* Q = s.q.data();  // scale * q rows, contiguous (dh apart)
-    std::fill(O, O + MR * dhp, 0.f);
+    float* Q = s.q.data();  // scale log2(e) q rows, contiguous (dh apart)
+    const float qs = d.scale * kLog2e;
+    // the next tile's q rows and this tile's o rows: strided rows of big buffers, which the
+    // hardware prefetcher does not fetch ahead (the q loads stalled the tile's start)
+    for (int i = 0; i < MR; ++i) {
+      const float* qn = q + (b * d.Nq + std::min(n + MR + i, d.Nq - 1)) * d.ldq + h * dh;
+      float* orow = o + (b * d.Nq + n + i) * d.ldo + h * dh;
+      for (int64_t c = 0; c < dh; c += 16) {
+        __builtin_prefetch(qn + c);
+        __builtin_prefetch(orow + c, 1);
+      }
+    }
     for (int i = 0; i < MR; ++i) {
       const float* qr = q + (b * d.Nq + n + i) * d.ldq + h * dh;
-      for (int64_t c = 0; c < dh; ++c) Q[i * dh + c] = qr[c] * d.scale;
+      for (int64_t c = 0; c < dh; ++c) Q[i * dh + c] = qr[c] * qs;
     }
     for (int64_t j0 = 0; j0 < maxlim; j0 += kKeyBlock) {
       const int64_t kb = std::min(kKeyBlock, maxlim - j0), kc = (kb + W - 1) / W * W;
@@ -98,33 +155,40 @@ struct Attn {
         float* si = S + i * kKeyBlock;
         const int64_t valid = std::max<int64_t>(0, std::min(kc, lim[i] - j0));
         for (int64_t j = valid; j < kc; ++j) si[j] = -INFINITY;
-        B vm(-INFINITY);
-        for (int64_t j = 0; j < kc; j += W) vm = xsimd::max(vm, B::load_unaligned(si + j));
-        const float mnew = std::max(m[i], hmax<A>(vm));
-        if (mnew == -INFINITY) {  // nothing unmasked yet: P = 0
+        B vm = B::load_unaligned(si);
+        for (int64_t j = W; j < kc; j += W) vm = xsimd::max(vm, B::load_unaligned(si + j));
+        // raise m only if some S > m + kSlack (rare: mostly in a row's first block)
+        if (xsimd::any(vm > B(m[i] + kSlack))) {
+          const float mnew = std::max(m[i], hmax<A>(vm));
+          const float alpha = std::exp2(m[i] - mnew);  // 0 from m = -inf (all still 0)
+          L[i] *= B(alpha);
+          z[i] *= alpha;
+          m[i] = mnew;
+          const B ba(alpha);
+          for (int64_t c = 0; c < dhp && j0 > 0; c += W)  // (O is written by block 0)
+            (B::load_unaligned(O + i * dhp + c) * ba).store_unaligned(O + i * dhp + c);
+        }
+        if (m[i] == -INFINITY) {  // nothing unmasked yet: P = 0
           std::fill(si, si + kc, 0.f);
           continue;
         }
-        const float alpha = mnew == m[i] ? 1.f : std::exp(m[i] - mnew);
-        const B bm(mnew);
-        B sum(0.f);
+        // P = 2^(S - m), L += P
+        const B bm(m[i]);
+        B sum = L[i];
         for (int64_t j = 0; j < kc; j += W) {
-          const B p = xsimd::exp(B::load_unaligned(si + j) - bm);
+          const B p = exp2_softmax<A>(B::load_unaligned(si + j) - bm);
           p.store_unaligned(si + j);
           sum += p;
         }
-        l[i] = l[i] * alpha + xsimd::hadd(sum);
-        m[i] = mnew;
-        if (alpha != 1.f) {
-          const B ba(alpha);
-          for (int64_t c = 0; c < dhp; c += W)
-            (B::load_unaligned(O + i * dhp + c) * ba).store_unaligned(O + i * dhp + c);
-        }
+        L[i] = sum;
       }
-      product<MR>(true, kb, S, kKeyBlock, v + j0 * ldv, ldv, O, dhp, dhp);
+      // O = P V in block 0 (O starts at 0), O += P V after
+      product<MR>(j0 > 0, kb, S, kKeyBlock, v + j0 * ldv, ldv, O, dhp, dhp);
     }
+    if (maxlim == 0) std::fill(O, O + MR * dhp, 0.f);  // no key at all
     for (int i = 0; i < MR; ++i) {
-      const float inv = l[i] > 0.f ? 1.f / l[i] : 0.f;
+      const float l = xsimd::hadd(L[i]) + z[i];
+      const float inv = l > 0.f ? 1.f / l : 0.f;
       float* orow = o + (b * d.Nq + n + i) * d.ldo + h * dh;
       for (int64_t c = 0; c < dh; ++c) orow[c] = O[i * dhp + c] * inv;
     }
@@ -155,20 +219,33 @@ struct Attn {
     const int64_t nk = kv_valid ? std::clamp<int64_t>(kv_valid[b], 0, d.Nk) : d.Nk;
     const int64_t Nkp = (nk + kKeyBlock - 1) / kKeyBlock * kKeyBlock;
     const int64_t dhp = (dh + W - 1) / W * W;
-    // K^T[c][m] = k[b, m, h*dh + c], zero for m >= nk
-    for (int64_t c = 0; c < dh; ++c)
-      std::fill(s.kt.data() + c * Nkp + nk, s.kt.data() + (c + 1) * Nkp, 0.f);
-    for (int64_t m = 0; m < nk; ++m) {
-      const float* kr = k + (b * d.Nk + m) * d.ldk + h * dh;
-      for (int64_t c = 0; c < dh; ++c) s.kt[c * Nkp + m] = kr[c];
+    // K^T[c][m] = k[b, m, h*dh + c], zero for nk <= m < Nkp: W keys at a time, one gather
+    // per c (a scalar transpose stores with stride Nkp, and its loads stall behind them)
+    const float* kb = k + b * d.Nk * d.ldk + h * dh;
+    float* kt = s.kt.data();
+    alignas(64) int32_t idx[W];
+    for (int64_t w = 0; w < W; ++w) idx[w] = int32_t(w * d.ldk);
+    const I vidx = I::load_aligned(idx);
+    int64_t m = 0;
+    for (; m + W <= nk; m += W) {
+      for (int64_t r = m + W; r < std::min(nk, m + 2 * W); ++r)  // the next group's rows
+        for (int64_t c = 0; c < dh; c += 16) __builtin_prefetch(kb + r * d.ldk + c);
+      for (int64_t c = 0; c < dh; ++c)
+        gather(kb + m * d.ldk + c, vidx).store_unaligned(kt + c * Nkp + m);
     }
+    for (; m < nk; ++m)
+      for (int64_t c = 0; c < dh; ++c) kt[c * Nkp + m] = kb[m * d.ldk + c];
+    for (int64_t c = 0; c < dh && nk < Nkp; ++c)
+      std::fill(kt + c * Nkp + nk, kt + (c + 1) * Nkp, 0.f);
     // V rows copied contiguous (and zero-padded to dhp): the originals are strided slices
     // whose rows would each sit on their own page
     AttnScratch::fit(s.vp, size_t(std::max<int64_t>(nk, 1) * dhp));
     const float* vsrc = v + b * d.Nk * d.ldv + h * dh;
-    for (int64_t m = 0; m < nk; ++m) {
-      std::copy(vsrc + m * d.ldv, vsrc + m * d.ldv + dh, s.vp.data() + m * dhp);
-      std::fill(s.vp.data() + m * dhp + dh, s.vp.data() + (m + 1) * dhp, 0.f);
+    for (int64_t j = 0; j < nk; ++j) {
+      for (int64_t c = 0; c < dh && j + 8 < nk; c += 16)
+        __builtin_prefetch(vsrc + (j + 8) * d.ldv + c);
+      std::copy(vsrc + j * d.ldv, vsrc + j * d.ldv + dh, s.vp.data() + j * dhp);
+      if (dhp > dh) std::fill(s.vp.data() + j * dhp + dh, s.vp.data() + (j + 1) * dhp, 0.f);
     }
     const float* vb = s.vp.data();
     const int64_t ldv = dhp;

@@ -368,15 +368,22 @@ TEST(Elementwise, Softplus) {
 struct AttnCase {
   int64_t B, Nq, Nk, H, dh;
   bool zero_attn, causal, mask, strided;
+  float qmag = 2.f;  // q in [-qmag, qmag]: large logits make the kernel raise its softmax
+                     // offset in later key blocks (rescaling O and the sums)
 };
 
 TEST(Attention, MatchesReference) {
-  const AttnCase cases[] = {
-      {1, 1, 1, 1, 8, false, false, false, false},  {1, 2, 2, 1, 64, true, false, false, false},
-      {2, 37, 37, 3, 64, true, false, true, true},  {1, 37, 130, 2, 8, false, false, false, true},
-      {2, 70, 70, 4, 64, false, true, false, true}, {2, 20, 77, 2, 7, true, false, true, false},
-      {1, 77, 77, 2, 33, false, true, true, false}, {2, 130, 65, 1, 64, true, true, true, true},
-      {2, 5, 200, 4, 64, false, false, true, false}};
+  const AttnCase cases[] = {{1, 1, 1, 1, 8, false, false, false, false},
+                            {1, 2, 2, 1, 64, true, false, false, false},
+                            {2, 37, 37, 3, 64, true, false, true, true},
+                            {1, 37, 130, 2, 8, false, false, false, true},
+                            {2, 70, 70, 4, 64, false, true, false, true},
+                            {2, 20, 77, 2, 7, true, false, true, false},
+                            {1, 77, 77, 2, 33, false, true, true, false},
+                            {2, 130, 65, 1, 64, true, true, true, true},
+                            {2, 5, 200, 4, 64, false, false, true, false},
+                            {2, 37, 300, 2, 64, true, false, true, true, 40.f},
+                            {1, 150, 200, 3, 24, false, true, false, false, 60.f}};
   each_config([&] {
     for (const AttnCase& c : cases) {
       SCOPED_TRACE("B " + std::to_string(c.B) + " Nq " + std::to_string(c.Nq) + " Nk " +
@@ -396,7 +403,7 @@ TEST(Attention, MatchesReference) {
       const int64_t ld = c.strided ? 3 * hd + 1 : hd;
       d.ldq = d.ldk = d.ldv = ld;
       d.ldo = c.strided ? hd + 5 : hd;
-      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -2.f, 2.f);
+      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
       auto kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
       auto vb = random_floats(size_t(c.B * c.Nk * ld), 3);
       const float* q = qb.data() + (c.strided ? 1 : 0);
