@@ -7,7 +7,9 @@
 #                                   as the baseline was measured; without it torch uses netlib)
 #   tools/install-deps.sh --fuzz    also clang, its libFuzzer runtime and libomp (tools/fuzz.sh)
 set -euo pipefail
-pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev libgtest-dev libgmock-dev
+# ocl-icd-opencl-dev: Debian's dnnl-config.cmake runs find_package(OpenCL REQUIRED) (its oneDNN is
+# built with the OpenCL GPU runtime) and libdnnl-dev only recommends it, which --no-install-recommends skips.
+pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev ocl-icd-opencl-dev libgtest-dev libgmock-dev
       libbenchmark-dev nlohmann-json3-dev libutf8proc-dev zlib1g-dev libcli11-dev
       clang-format python3-torch python3-numpy)
 for a in "$@"; do
