@@ -47,6 +47,9 @@ TMO_DENSE_DECL(avx2)
 void to_bf16_rows_avx512(const float* X, int64_t ldx, uint16_t* Xb, int64_t ldb, int64_t r0,
                          int64_t r1, int64_t K);
 void gemm_bf16_avx512(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
+// bf16 path on AMX tiles (gemm_bf16.amx.cpp): Kp a multiple of 32, m0 a multiple of 16, Xb
+// readable for rows up to m1 rounded up to 32.
+void gemm_bf16_amx(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
 
 // Worth an OpenMP region: enough elements to amortise the fork/join (~ a few microseconds).
 inline bool worth_threads(int64_t elems) { return elems >= (int64_t(1) << 15); }

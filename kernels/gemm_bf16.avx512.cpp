@@ -52,7 +52,7 @@ void gemm_bf16_avx512(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int
   }
 }
 
-// Xb[r][k] = bf16(X[r][k]) (round to nearest even), Xb[r][K] = 0 when K is odd.
+// Xb[r][k] = bf16(X[r][k]) (round to nearest even), Xb[r][K .. ldb) = 0 (K's padding).
 void to_bf16_rows_avx512(const float* X, int64_t ldx, uint16_t* Xb, int64_t ldb, int64_t r0,
                          int64_t r1, int64_t K) {
   for (int64_t r = r0; r < r1; ++r) {
@@ -63,7 +63,7 @@ void to_bf16_rows_avx512(const float* X, int64_t ldx, uint16_t* Xb, int64_t ldb,
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(y + k),
                           (__m256i)_mm512_cvtneps_pbh(_mm512_loadu_ps(x + k)));
     for (; k < K; ++k) y[k] = f32_to_bf16(x[k]);
-    if (ldb > K) y[K] = 0;
+    for (k = K; k < ldb; ++k) y[k] = 0;
   }
 }
 

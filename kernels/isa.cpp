@@ -1,4 +1,8 @@
 // Run-time ISA selection (CPUID via GCC's builtins) and bf16/f16 scalar conversions.
+#include <cpuid.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <cstring>
 
@@ -35,6 +39,32 @@ bool cpu_has_bf16() {
   static const bool b = best_isa() == Isa::avx512 && __builtin_cpu_supports("avx512bf16");
   return b;
 }
+// AMX: CPUID.(7,0).EDX bits 24 (AMX-TILE) and 22 (AMX-BF16), the OS saving tile state (XCR0
+// bits 17-18), and Linux's per-process permission for the 8 KiB of tile data
+// (arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA), kernel 5.16+), asked for once.
+bool cpu_has_amx() {
+  static const bool b = [] {
+    if (!cpu_has_bf16()) return false;
+    unsigned a = 0, bx = 0, c = 0, d = 0;
+    if (!__get_cpuid_count(7, 0, &a, &bx, &c, &d)) return false;
+    if (!((d >> 24) & 1u) || !((d >> 22) & 1u)) return false;
+    unsigned lo = 0, hi = 0;
+    __asm__ volatile("xgetbv" : "=a"(lo), "=d"(hi) : "c"(0));
+    if ((lo & (3u << 17)) != (3u << 17)) return false;
+    constexpr long kReqXcompPerm = 0x1023, kXtiledata = 18;
+    return syscall(SYS_arch_prctl, kReqXcompPerm, kXtiledata) == 0;
+  }();
+  return b;
+}
+namespace {
+std::atomic<bool>& amx_allowed() {
+  static std::atomic<bool> v{true};
+  return v;
+}
+}  // namespace
+void set_amx(bool on) { amx_allowed().store(on); }
+bool amx_enabled() { return amx_allowed().load() && cpu_has_amx(); }
+
 const char* isa_name(Isa i) {
   switch (i) {
     case Isa::avx512:

@@ -8,7 +8,9 @@
 // Packed layout: panel p holds columns n = 64p .. 64p+63 (zero beyond N):
 //   f32:  Wp[p][k][c]        = W[64p + c][k]
 //   bf16: Wp[p][k/2][c][k%2] = bf16(W[64p + c][k])   (K padded to even with zeros)
-// Work split: tasks of (48 rows) x (2 panels), handed out dynamically to the OpenMP threads.
+//   AMX (bf16 on CPUs with tiles): the same bf16 panels, K padded to a multiple of 32.
+// Work split: tasks of (48 rows, 64 with AMX) x (2 panels), handed out dynamically to the
+// OpenMP threads.
 #include <algorithm>
 #include <string>
 
@@ -22,8 +24,8 @@ namespace tmo::k {
 using namespace detail;
 
 namespace {
-enum class Mode { f32, bf16_hw, bf16_emulated };
-constexpr int64_t kTaskRows = 48, kTaskPanels = 2;
+enum class Mode { f32, bf16_hw, bf16_amx, bf16_emulated };
+constexpr int64_t kTaskRows = 48, kTaskRowsAmx = 64, kTaskPanels = 2;
 
 // Reference loop over the packed f32 panels (Isa::scalar).
 void gemm_f32_scalar(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1) {
@@ -68,16 +70,22 @@ Matmul::Matmul(const MatmulDesc& desc, const float* W, const float* bias)
   I.bias.resize(I.P * kPanel);
   if (d.bias) std::copy(bias, bias + d.N, I.bias.data());
   if (d.wtype == WType::bf16)
-    I.mode = cpu_has_bf16() && isa() == Isa::avx512 ? Mode::bf16_hw : Mode::bf16_emulated;
-  if (I.mode == Mode::bf16_hw) {
-    I.Kp = (d.K + 1) / 2 * 2;
+    I.mode = !(cpu_has_bf16() && isa() == Isa::avx512) ? Mode::bf16_emulated
+             : amx_enabled()                           ? Mode::bf16_amx
+                                                       : Mode::bf16_hw;
+  if (I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx) {
+    const bool amx = I.mode == Mode::bf16_amx;
+    const int64_t kq = amx ? 32 : 2;  // Kp: whole A tiles (32 k) for AMX, pairs otherwise
+    I.Kp = (d.K + kq - 1) / kq * kq;
     I.Wb.resize(I.P * I.Kp * kPanel);
     for (int64_t n = 0; n < d.N; ++n)
       for (int64_t k = 0; k < d.K; ++k)
         I.Wb[((n / kPanel) * (I.Kp / 2) + k / 2) * kPanel * 2 + (n % kPanel) * 2 + k % 2] =
             f32_to_bf16(W[n * d.K + k]);
-    I.Xb.resize(d.max_M * I.Kp);
-    I.name = "tmo:avx512_bf16 6x64";
+    // AMX reads whole 16-row tiles of X: rows up to max_M rounded up to 32 (their values
+    // reach only output rows that are not stored).
+    I.Xb.resize(size_t(amx ? (d.max_M + 31) / 32 * 32 : d.max_M) * size_t(I.Kp));
+    I.name = amx ? "tmo:amx_bf16 32x32" : "tmo:avx512_bf16 6x64";
   } else {
     I.Wf.resize(I.P * d.K * kPanel);
     const bool round = I.mode == Mode::bf16_emulated;
@@ -121,8 +129,8 @@ void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
   auto gemm = isa() == Isa::avx512 ? gemm_f32_avx512
               : isa() == Isa::avx2 ? gemm_f32_avx2
                                    : gemm_f32_scalar;
-  if (I.mode == Mode::bf16_hw) {
-    gemm = gemm_bf16_avx512;
+  if (I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx) {
+    gemm = I.mode == Mode::bf16_amx ? gemm_bf16_amx : gemm_bf16_avx512;
     g.Xb = I.Xb.data();
     g.Wp = I.Wb.data();
   } else {
@@ -132,12 +140,13 @@ void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
       g.ldx = d.K;
     }
   }
-  const int64_t tm = (M + kTaskRows - 1) / kTaskRows, tp = (I.P + kTaskPanels - 1) / kTaskPanels;
+  const int64_t rows = I.mode == Mode::bf16_amx ? kTaskRowsAmx : kTaskRows;
+  const int64_t tm = (M + rows - 1) / rows, tp = (I.P + kTaskPanels - 1) / kTaskPanels;
   const int64_t tasks = tm * tp;
   const bool par = tasks > 1 && M * d.N * d.K >= (int64_t(1) << 18);
   parallel_team(par, [&](int, int) {
     // bf16 activations: X -> Xb (or rounded f32 copy when the CPU lacks AVX512-BF16)
-    if (I.mode == Mode::bf16_hw)
+    if (I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx)
       team_for(M,
                [&](int64_t r) { to_bf16_rows_avx512(X, d.ldx, I.Xb.data(), I.Kp, r, r + 1, d.K); });
     else if (I.mode == Mode::bf16_emulated)
@@ -146,8 +155,8 @@ void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
       });
     // dynamic: a descheduled thread's share is taken over
     team_for_dynamic(tasks, [&](int64_t t) {
-      const int64_t m0 = (t / tp) * kTaskRows, p0 = (t % tp) * kTaskPanels;
-      gemm(g, m0, std::min(M, m0 + kTaskRows), p0, std::min(I.P, p0 + kTaskPanels));
+      const int64_t m0 = (t / tp) * rows, p0 = (t % tp) * kTaskPanels;
+      gemm(g, m0, std::min(M, m0 + rows), p0, std::min(I.P, p0 + kTaskPanels));
     });
   });
 }

@@ -26,19 +26,26 @@ const char* act_name(Act a) {
 }
 
 // Runs f under every ISA path the CPU has and 1 and 2 OpenMP threads.
-void each_config(const std::function<void()>& f) {
+// Every ISA path the machine has, 1 and 2 threads; with amx, also AVX-512 with AMX tiles
+// allowed (bf16 Matmuls; only where the CPU has them).
+void each_config(const std::function<void()>& f, bool amx = false) {
   const k::Isa saved = k::isa();
   const int saved_threads = omp_get_max_threads();
-  for (k::Isa i : {k::Isa::scalar, k::Isa::avx2, k::Isa::avx512}) {
-    if (int(i) > int(k::best_isa())) continue;
+  const bool saved_amx = k::amx_enabled();
+  for (int i = 0; i < 4; ++i) {
+    const k::Isa is = i < 3 ? k::Isa(i) : k::Isa::avx512;
+    if (int(is) > int(k::best_isa()) || (i == 3 && !(amx && k::cpu_has_amx()))) continue;
     for (int t : {1, 2}) {
-      k::set_isa(i);
+      k::set_isa(is);
+      k::set_amx(i == 3);
       omp_set_num_threads(t);
-      SCOPED_TRACE(std::string("isa ") + k::isa_name(i) + ", threads " + std::to_string(t));
+      SCOPED_TRACE(std::string("isa ") + k::isa_name(is) + (i == 3 ? "+amx" : "") + ", threads " +
+                   std::to_string(t));
       f();
     }
   }
   k::set_isa(saved);
+  k::set_amx(saved_amx || !k::cpu_has_amx());
   omp_set_num_threads(saved_threads);
 }
 
@@ -91,39 +98,54 @@ TEST(Matmul, F32EveryEpilogueAndShape) {
   });
 }
 
+// f32, and bf16 against the product of the bf16-rounded inputs (see the bound below).
 TEST(Matmul, StridedAndInPlaceResidual) {
-  each_config([] {
-    const int64_t M = 37, K = 70, N = 45, ldx = 101, ldy = 77;
-    auto W = random_floats(size_t(N * K), 1);
-    auto bias = random_floats(size_t(N), 2);
-    auto Xbuf = random_floats(size_t(M * ldx), 3);
-    auto Ybuf = random_floats(size_t(M * ldy), 4);  // holds R in columns 5..5+N
-    const float* X = Xbuf.data() + 9;               // a column slice
-    float* Y = Ybuf.data() + 5;
-    auto R = block(Y, ldy, M, N);
-    auto untouched = Ybuf;
-    k::MatmulDesc d;
-    d.max_M = M;
-    d.K = K;
-    d.N = N;
-    d.ldx = ldx;
-    d.ldy = ldy;
-    d.bias = true;
-    d.act = Act::gelu;
-    d.residual = true;  // R aliases Y
-    k::Matmul mm(d, W.data(), bias.data());
-    mm.run(X, Y, M - 1, Y);  // M < max_M
-    auto ref = ref_matmul(X, ldx, W.data(), bias.data(), M - 1, K, N, Act::gelu, R.data(), N);
-    EXPECT_LT(rel_err(block(Y, ldy, M - 1, N), ref), 1e-5);
-    // nothing outside the (M-1) x N block was written
-    for (int64_t r = 0; r < M; ++r)
-      for (int64_t c = 0; c < ldy; ++c) {
-        const bool inside = r < M - 1 && c >= 5 && c < 5 + N;
-        if (!inside && r * ldy + c < int64_t(Ybuf.size())) {
-          ASSERT_EQ(Ybuf[size_t(r * ldy + c)], untouched[size_t(r * ldy + c)]) << r << "," << c;
+  each_config(
+      [] {
+        for (k::WType wt : {k::WType::f32, k::WType::bf16}) {
+          SCOPED_TRACE(wt == k::WType::bf16 ? "bf16" : "f32");
+          const int64_t M = 37, K = 70, N = 45, ldx = 101, ldy = 77;
+          auto W = random_floats(size_t(N * K), 1);
+          auto bias = random_floats(size_t(N), 2);
+          auto Xbuf = random_floats(size_t(M * ldx), 3);
+          auto Ybuf = random_floats(size_t(M * ldy), 4);  // holds R in columns 5..5+N
+          const float* X = Xbuf.data() + 9;               // a column slice
+          float* Y = Ybuf.data() + 5;
+          auto R = block(Y, ldy, M, N);
+          auto untouched = Ybuf;
+          k::MatmulDesc d;
+          d.max_M = M;
+          d.K = K;
+          d.N = N;
+          d.ldx = ldx;
+          d.ldy = ldy;
+          d.bias = true;
+          d.act = Act::gelu;
+          d.residual = true;  // R aliases Y
+          d.wtype = wt;
+          k::Matmul mm(d, W.data(), bias.data());
+          mm.run(X, Y, M - 1, Y);  // M < max_M
+          std::vector<float> Xin(X, X + (M - 1) * ldx), Win = W;
+          if (wt == k::WType::bf16) {
+            for (float& v : Xin) v = bf16r(v);
+            for (float& v : Win) v = bf16r(v);
+          }
+          auto ref = ref_matmul(Xin.data(), ldx, Win.data(), bias.data(), M - 1, K, N, Act::gelu,
+                                R.data(), N);
+          EXPECT_LT(rel_err(block(Y, ldy, M - 1, N), ref), 1e-5);
+          // nothing outside the (M-1) x N block was written
+          for (int64_t r = 0; r < M; ++r)
+            for (int64_t c = 0; c < ldy; ++c) {
+              const bool inside = r < M - 1 && c >= 5 && c < 5 + N;
+              if (!inside && r * ldy + c < int64_t(Ybuf.size())) {
+                ASSERT_EQ(Ybuf[size_t(r * ldy + c)], untouched[size_t(r * ldy + c)])
+                    << r << "," << c;
+              }
+            }
+          Ybuf = untouched;
         }
-      }
-  });
+      },
+      /*amx=*/true);
 }
 
 // bf16: inputs are rounded to bf16 (8 significant bits: relative rounding error <= 2^-9
@@ -133,47 +155,50 @@ TEST(Matmul, StridedAndInPlaceResidual) {
 // is below 1.13, so the bound is multiplied by 1.13 after it. Checked element-wise, and
 // the result must also match, to float32 accuracy, the product of the rounded inputs.
 TEST(Matmul, Bf16WithinDerivedBound) {
-  each_config([] {
-    for (const MMShape& s : kShapes)
-      for (Act act : {Act::none, Act::gelu}) {
-        SCOPED_TRACE("M " + std::to_string(s.M) + " K " + std::to_string(s.K) + " N " +
-                     std::to_string(s.N) + " act " + act_name(act));
-        auto W = random_floats(size_t(s.N * s.K), uint32_t(s.K + 11));
-        auto bias = random_floats(size_t(s.N), 12);
-        auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 13), -3.f, 3.f);
-        auto R = random_floats(size_t(s.M * s.N), 14);
-        k::MatmulDesc d;
-        d.max_M = s.M;
-        d.K = s.K;
-        d.N = s.N;
-        d.bias = true;
-        d.act = act;
-        d.residual = true;
-        d.wtype = k::WType::bf16;
-        k::Matmul mm(d, W.data(), bias.data());
-        std::vector<float> Y(size_t(s.M * s.N));
-        mm.run(X.data(), Y.data(), s.M, R.data());
-        auto ref =
-            ref_matmul(X.data(), s.K, W.data(), bias.data(), s.M, s.K, s.N, act, R.data(), s.N);
-        const double slope = act == Act::gelu ? 1.13 : 1.0;
-        for (int64_t m = 0; m < s.M; ++m)
-          for (int64_t n = 0; n < s.N; ++n) {
-            double sabs = 0;
-            for (int64_t kk = 0; kk < s.K; ++kk)
-              sabs += std::fabs(double(X[size_t(m * s.K + kk)]) * W[size_t(n * s.K + kk)]);
-            const double bound =
-                slope * (1.001 * std::ldexp(1.0, -8) + s.K * std::ldexp(1.0, -24)) * sabs + 1e-6;
-            ASSERT_LE(std::fabs(Y[size_t(m * s.N + n)] - ref[size_t(m * s.N + n)]), bound)
-                << "m " << m << " n " << n;
+  each_config(
+      [] {
+        for (const MMShape& s : kShapes)
+          for (Act act : {Act::none, Act::gelu}) {
+            SCOPED_TRACE("M " + std::to_string(s.M) + " K " + std::to_string(s.K) + " N " +
+                         std::to_string(s.N) + " act " + act_name(act));
+            auto W = random_floats(size_t(s.N * s.K), uint32_t(s.K + 11));
+            auto bias = random_floats(size_t(s.N), 12);
+            auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 13), -3.f, 3.f);
+            auto R = random_floats(size_t(s.M * s.N), 14);
+            k::MatmulDesc d;
+            d.max_M = s.M;
+            d.K = s.K;
+            d.N = s.N;
+            d.bias = true;
+            d.act = act;
+            d.residual = true;
+            d.wtype = k::WType::bf16;
+            k::Matmul mm(d, W.data(), bias.data());
+            std::vector<float> Y(size_t(s.M * s.N));
+            mm.run(X.data(), Y.data(), s.M, R.data());
+            auto ref =
+                ref_matmul(X.data(), s.K, W.data(), bias.data(), s.M, s.K, s.N, act, R.data(), s.N);
+            const double slope = act == Act::gelu ? 1.13 : 1.0;
+            for (int64_t m = 0; m < s.M; ++m)
+              for (int64_t n = 0; n < s.N; ++n) {
+                double sabs = 0;
+                for (int64_t kk = 0; kk < s.K; ++kk)
+                  sabs += std::fabs(double(X[size_t(m * s.K + kk)]) * W[size_t(n * s.K + kk)]);
+                const double bound =
+                    slope * (1.001 * std::ldexp(1.0, -8) + s.K * std::ldexp(1.0, -24)) * sabs +
+                    1e-6;
+                ASSERT_LE(std::fabs(Y[size_t(m * s.N + n)] - ref[size_t(m * s.N + n)]), bound)
+                    << "m " << m << " n " << n;
+              }
+            std::vector<float> Xr(X.size()), Wr(W.size());
+            for (size_t i = 0; i < X.size(); ++i) Xr[i] = bf16r(X[i]);
+            for (size_t i = 0; i < W.size(); ++i) Wr[i] = bf16r(W[i]);
+            auto ref_r = ref_matmul(Xr.data(), s.K, Wr.data(), bias.data(), s.M, s.K, s.N, act,
+                                    R.data(), s.N);
+            EXPECT_LT(rel_err(Y, ref_r), 1e-5);
           }
-        std::vector<float> Xr(X.size()), Wr(W.size());
-        for (size_t i = 0; i < X.size(); ++i) Xr[i] = bf16r(X[i]);
-        for (size_t i = 0; i < W.size(); ++i) Wr[i] = bf16r(W[i]);
-        auto ref_r =
-            ref_matmul(Xr.data(), s.K, Wr.data(), bias.data(), s.M, s.K, s.N, act, R.data(), s.N);
-        EXPECT_LT(rel_err(Y, ref_r), 1e-5);
-      }
-  });
+      },
+      /*amx=*/true);
 }
 
 TEST(Matmul, RejectsBadArguments) {
