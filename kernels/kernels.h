@@ -48,8 +48,9 @@ float f16_to_f32(uint16_t x);
 // Created once for a shape (weights packed into 64-column panels, bf16 if requested);
 // run() many times. M may be smaller than max_M at run time. run() never allocates; it is
 // not re-entrant for one object (the bf16 path converts X into a buffer the object owns).
-// bf16: W and X rounded to bf16 (nearest even), products summed in float32 (AVX512-BF16
-// dot products; on CPUs without them, the same rounding with float32 arithmetic).
+// bf16: W and X rounded to bf16 (nearest even), products summed in float32: on AMX tiles
+// where the CPU has them and amx_enabled() at construction, else AVX512-BF16 dot products,
+// else the same rounding with float32 arithmetic. (The three sum in different orders.)
 // (Not oneDNN's matmul primitive: its execute() allocates on every call.)
 enum class Act { none, gelu, silu, quick_gelu, relu, relu_sq, sigmoid, tanh };
 enum class WType { f32, bf16 };
