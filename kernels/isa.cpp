@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cstdlib>
 #include <cstring>
 
 #include "kernels/kernels.h"
@@ -57,8 +58,13 @@ bool cpu_has_amx() {
   return b;
 }
 namespace {
+// TIMOTION_AMX=0 in the environment forbids AMX from the start (profiling the AVX512-BF16
+// path, tools that do not know AMX such as valgrind).
 std::atomic<bool>& amx_allowed() {
-  static std::atomic<bool> v{true};
+  static std::atomic<bool> v{[] {
+    const char* e = std::getenv("TIMOTION_AMX");
+    return !(e && std::strcmp(e, "0") == 0);
+  }()};
   return v;
 }
 }  // namespace

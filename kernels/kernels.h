@@ -27,7 +27,8 @@ Isa best_isa();         // best the CPU supports
 void set_isa(Isa isa);  // force a path (clamped to what the CPU supports)
 bool cpu_has_bf16();    // AVX512-BF16 dot products available
 bool cpu_has_amx();     // AMX-BF16 tiles usable (CPUID, XCR0 and Linux's permission granted)
-void set_amx(bool on);  // allow AMX in bf16 Matmuls created afterwards (default: when present)
+void set_amx(bool on);  // allow AMX in bf16 Matmuls created afterwards (default: yes, unless
+                        // the environment has TIMOTION_AMX=0)
 bool amx_enabled();     // cpu_has_amx() and allowed
 const char* isa_name(Isa isa);
 // The float32 FMA peak of `threads` threads in FLOP/s, measured now (best of a few ~10 ms

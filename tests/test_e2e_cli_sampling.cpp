@@ -1,9 +1,11 @@
 // `timotion inbetween` and `generate` end to end on a tiny synthetic model with a non-trivial
 // normalization: the kept frames round-trip normalize/denormalize, the seed and the thread
 // count decide the output exactly as documented.
+#include <nlohmann/json.hpp>
 #include <random>
 
 #include "graph/npy.h"
+#include "kernels/kernels.h"
 #include "support/support.h"
 
 namespace {
@@ -109,6 +111,38 @@ TEST(CliDeterminism, DifferentSeedsDifferentMotion) {
   auto b = values(generate("--seed 8 --threads 2"));
   ASSERT_EQ(a.size(), b.size());
   EXPECT_GT(tmo::test::rel_err(b, a), 1e-2);
+}
+
+// `bench --json`: the report's figures are there and consistent, the sampling loop made no
+// heap allocation, and the matrix-product kernel named is the one the CPU and precision pick.
+TEST(CliBench, JsonReportIsComplete) {
+  for (const char* precision : {"fp32", "bf16"}) {
+    SCOPED_TRACE(precision);
+    auto r = timotion("bench --model " + shell_quote(env().model) +
+                      " --frames 30 --steps 3 --json --precision " + precision);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j.at("allocations_in_loop").get<int64_t>(), 0);
+    EXPECT_TRUE(j.at("allocation_hooks").get<bool>());
+    EXPECT_GT(j.at("seconds_per_call").get<double>(), 0);
+    EXPECT_GT(j.at("seconds_per_sample").get<double>(), 0);
+    EXPECT_GT(j.at("gflop_per_sample").get<double>(), 0);
+    EXPECT_GT(j.at("arena_bytes").get<int64_t>(), 0);
+    EXPECT_LE(j.at("arena_bytes").get<int64_t>(), j.at("naive_bytes").get<int64_t>());
+    EXPECT_EQ(j.at("frames").get<int>(), 30);
+    EXPECT_EQ(j.at("precision").get<std::string>(), precision);
+    const std::string kernel = j.at("matmul_kernel").get<std::string>();
+    if (std::string(precision) == "fp32") {
+      EXPECT_EQ(kernel.find("bf16"), std::string::npos) << kernel;
+    } else if (tmo::k::amx_enabled()) {  // the same CPU and TIMOTION_AMX as the child
+      EXPECT_EQ(kernel, "tmo:amx_bf16 32x32");
+    } else {
+      EXPECT_NE(kernel.find("bf16"), std::string::npos) << kernel;
+    }
+    if (tmo::k::best_isa() == tmo::k::Isa::avx512) {
+      EXPECT_GT(j.at("peak_fma_gflops").get<double>(), 0);
+    }
+  }
 }
 
 }  // namespace

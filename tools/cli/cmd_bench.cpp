@@ -86,6 +86,15 @@ void add_bench(CLI::App& app) {
     const long long rss = (long long)ru.ru_maxrss * 1024;
     const int nthreads = omp_get_max_threads();
     const std::string src = model.empty() ? "preset:" + preset : model;
+    // the matrix-product kernel the programs use (chosen from precision, CPU and TIMOTION_AMX)
+    std::string kernel = "oneDNN";
+    if (matmul == "native") {
+      k::MatmulDesc md;
+      md.max_M = md.K = md.N = 1;
+      md.wtype = opt.wtype;
+      const float one = 1.f;
+      kernel = k::Matmul(md, &one, nullptr).impl_name();
+    }
     if (profile) print_profile({&s.net().program(), &s.net().embed_program()}, sample_s, steps);
     if (json) {
       std::printf(
@@ -94,17 +103,18 @@ void add_bench(CLI::App& app) {
           "\"peak_rss_bytes\": %lld, \"allocations_in_loop\": %llu, \"allocation_hooks\": %s, "
           "\"arena_bytes\": %zu, \"naive_bytes\": %zu, \"compile_seconds\": %.3f, \"threads\": %d, "
           "\"precision\": \"%s\", \"matmul\": \"%s\", \"frames\": %d, \"steps\": %d, "
-          "\"peak_fma_gflops\": %.1f, \"fraction_of_peak_fma\": %.3f}\n",
+          "\"matmul_kernel\": \"%s\", \"peak_fma_gflops\": %.1f, \"fraction_of_peak_fma\": %.3f}\n",
           src.c_str(), m->config().arch.c_str(), m->config().mixer.c_str(), sample_s, call_s,
           flops / sample_s * 1e-9, flops * 1e-9, rss, (unsigned long long)allocs,
           alloc::hooks_active() ? "true" : "false", s.net().program().arena_bytes(),
           s.net().program().naive_bytes(), compile_s, nthreads, precision.c_str(), matmul.c_str(),
-          frames, steps, peak * 1e-9, peak > 0 ? flops / sample_s / peak : 0.0);
+          frames, steps, kernel.c_str(), peak * 1e-9, peak > 0 ? flops / sample_s / peak : 0.0);
     } else {
       std::printf("model            %s (%s, %s)\n", src.c_str(), m->config().arch.c_str(),
                   m->config().mixer.c_str());
       std::printf("frames, steps    %d, %d (CFG: network batch 2)\n", frames, steps);
-      std::printf("threads          %d, precision %s\n", nthreads, precision.c_str());
+      std::printf("threads          %d, precision %s (matrix products: %s)\n", nthreads,
+                  precision.c_str(), kernel.c_str());
       std::printf("one sample       %.3f s   (%.1f GFLOP, %.1f GFLOP/s)\n", sample_s, flops * 1e-9,
                   flops / sample_s * 1e-9);
       if (peak > 0)
