@@ -465,6 +465,7 @@ void Program::run() {
         d.ldk = ld(1);
         d.ldv = ld(2);
         d.ldo = yo.ld;
+        d.bf16 = opt_.wtype == k::WType::bf16;  // bf16 precision: AMX attention where present
         k::attention(d, in(0), in(1), in(2), y, ints(n.slot));
         break;
       }

@@ -61,6 +61,8 @@ void attention(const AttnDesc& desc, const float* q, const float* k, const float
     if (*ld < hd) throw Error("attention: leading dimension smaller than heads x head size");
   }
   if (d.scale == 0) d.scale = 1.f / std::sqrt(float(d.dh));
+  if (d.bf16 && isa() == Isa::avx512 && amx_enabled())
+    return attention_bf16_amx(d, q, k, v, o, kv_valid);
   switch (isa()) {
     case Isa::avx512:
       return attention_avx512(d, q, k, v, o, kv_valid);

@@ -50,6 +50,9 @@ void gemm_bf16_avx512(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int
 // bf16 path on AMX tiles (gemm_bf16.amx.cpp): Kp a multiple of 32, m0 a multiple of 16, Xb
 // readable for rows up to m1 rounded up to 32.
 void gemm_bf16_amx(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
+// bf16 attention on AMX tiles (attention.amx.cpp); d has its defaults filled in.
+void attention_bf16_amx(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
+                        const int32_t* kv_valid);
 
 // Worth an OpenMP region: enough elements to amortise the fork/join (~ a few microseconds).
 inline bool worth_threads(int64_t elems) { return elems >= (int64_t(1) << 15); }

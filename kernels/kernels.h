@@ -27,7 +27,8 @@ Isa best_isa();         // best the CPU supports
 void set_isa(Isa isa);  // force a path (clamped to what the CPU supports)
 bool cpu_has_bf16();    // AVX512-BF16 dot products available
 bool cpu_has_amx();     // AMX-BF16 tiles usable (CPUID, XCR0 and Linux's permission granted)
-void set_amx(bool on);  // allow AMX in bf16 Matmuls created afterwards (default: when present)
+void set_amx(bool on);  // allow AMX in bf16 Matmuls created afterwards and bf16 attention calls
+                        // (default: when present)
 bool amx_enabled();     // cpu_has_amx() and allowed
 const char* isa_name(Isa isa);
 // The float32 FMA peak of `threads` threads in FLOP/s, measured now (best of a few ~10 ms
@@ -124,11 +125,17 @@ float softplus(float x);
 //              logit 0 in every softmax with a zero value; never masked.
 //   kv_valid:  per item, keys m >= kv_valid[b] are masked (key padding); null = all valid.
 //   causal:    keys m > n are masked (CLIP).
+//   bf16:      on CPUs with AMX-BF16 (amx_enabled(), isa() avx512): q, k, v rounded to bf16
+//              (nearest even), S = q.k summed in f32 on AMX tiles, softmax in f32, the
+//              weights P rounded to bf16, o = sum P v / sum P (the rounded P, summed in f32).
+//              Any dh. Elsewhere (no AMX, set_amx(false), another isa) the f32 kernel runs.
+// A row whose keys are all masked (and no zero key) gives o = 0.
 struct AttnDesc {
   int64_t B = 1, Nq = 1, Nk = 1, H = 1, dh = 64;
   int64_t ldq = 0, ldk = 0, ldv = 0, ldo = 0;  // 0 = H*dh
   float scale = 0;                             // 0 = 1/sqrt(dh)
   bool zero_attn = false, causal = false;
+  bool bf16 = false;
 };
 void attention(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
                const int32_t* kv_valid);

@@ -70,9 +70,12 @@ BENCHMARK(matmul_onednn_bf16)->TMO_MM_ARGS;
 // Attention on slices of a fused QKV buffer, zero_attn, key padding (every key valid: the
 // models' full-length case). Shapes: TIMotion (B 2, 2T = 420 interleaved tokens, 16 heads
 // x 64) and InterGen (B 2, T = 210, 8 heads x 128; its self- and cross-attention alike).
-void attention_shape(benchmark::State& st, int64_t N, int64_t H, int64_t dh) {
+// bf16: the AMX kernel where the CPU has it (else the f32 kernel again; the label says which).
+void attention_shape(benchmark::State& st, int64_t N, int64_t H, int64_t dh, bool bf16 = false) {
   set_threads();
   k::AttnDesc d;
+  d.bf16 = bf16;
+  if (bf16) st.SetLabel(k::amx_enabled() ? "amx_bf16" : "f32 (no AMX)");
   d.B = 2;
   d.Nq = d.Nk = N;
   d.H = H;
@@ -91,8 +94,12 @@ void attention_shape(benchmark::State& st, int64_t N, int64_t H, int64_t dh) {
 }
 void attention(benchmark::State& st) { attention_shape(st, 420, 16, 64); }
 void attention_intergen(benchmark::State& st) { attention_shape(st, 210, 8, 128); }
+void attention_bf16(benchmark::State& st) { attention_shape(st, 420, 16, 64, true); }
+void attention_intergen_bf16(benchmark::State& st) { attention_shape(st, 210, 8, 128, true); }
 BENCHMARK(attention)->UseRealTime();
+BENCHMARK(attention_bf16)->UseRealTime();
 BENCHMARK(attention_intergen)->UseRealTime();
+BENCHMARK(attention_intergen_bf16)->UseRealTime();
 
 void layernorm(benchmark::State& st) {
   set_threads();

@@ -257,20 +257,24 @@ TEST(Matmul, RunMakesNoHeapAllocationAfterWarmUp) {
   omp_set_num_threads(2);
 }
 
+// f32 and bf16 (the AMX kernel where the CPU has it; its scratch is its own).
 TEST(Attention, NoHeapAllocationAfterWarmUp) {
-  k::AttnDesc d;
-  d.B = 2;
-  d.Nq = d.Nk = 100;
-  d.H = 4;
-  d.dh = 64;
-  d.zero_attn = true;
-  const size_t n = size_t(d.B * d.Nq * d.H * d.dh);
-  auto q = random_floats(n, 1), kk = random_floats(n, 2), v = random_floats(n, 3);
-  std::vector<float> o(n);
-  k::attention(d, q.data(), kk.data(), v.data(), o.data(), nullptr);
-  AllocCounter c;
-  for (int i = 0; i < 10; ++i) k::attention(d, q.data(), kk.data(), v.data(), o.data(), nullptr);
-  EXPECT_EQ(c.count(), 0);
+  for (bool bf16 : {false, true}) {
+    k::AttnDesc d;
+    d.B = 2;
+    d.Nq = d.Nk = 100;
+    d.H = 4;
+    d.dh = 64;
+    d.zero_attn = true;
+    d.bf16 = bf16;
+    const size_t n = size_t(d.B * d.Nq * d.H * d.dh);
+    auto q = random_floats(n, 1), kk = random_floats(n, 2), v = random_floats(n, 3);
+    std::vector<float> o(n);
+    k::attention(d, q.data(), kk.data(), v.data(), o.data(), nullptr);
+    AllocCounter c;
+    for (int i = 0; i < 10; ++i) k::attention(d, q.data(), kk.data(), v.data(), o.data(), nullptr);
+    EXPECT_EQ(c.count(), 0) << "bf16 " << bf16;
+  }
 }
 
 // ------------------------------------------------------------------ norms
@@ -445,6 +449,188 @@ TEST(Attention, MatchesReference) {
       EXPECT_LT(rel_err(block(o.data(), d.ldo, c.B * c.Nq, hd), ref), 1e-5);
     }
   });
+}
+
+// bf16 attention (AMX) against a double-precision reference of what it is specified to
+// compute: q, k, v rounded to bf16 (nearest even), logits t = scale log2(e) q.k, m = max t
+// (and 0 with zero_attn), P = bf16(2^(t - m)), o = sum P v / (sum P + zero key 2^-m).
+// The kernel differs from it only by float32 arithmetic: its logits are float32 sums of dh
+// exact products (error <= (dh + 2) 2^-24 |scale log2(e)| sum |q k|, plus 2^-23 |t| from the
+// scaling), its 2^x is within 1 ulp, its sums of P and P v are float32 sums of exact
+// products (<= (2 Nk + 8) 2^-24 of the sums of magnitudes). Those errors move 2^(t - m) by
+// a relative w (computed per key below); its bf16 rounding is then the reference's except
+// where p (1 - w) and p (1 + w) round differently — there the kernel may take either
+// neighbour, and the tolerance allows that difference (in sum P v and in sum P) for that key.
+// Everything else is held to the float32 bound, doubled: a wrong tile, key or mask is far
+// outside it (checked by breaking the kernel on purpose).
+struct Bf16AttnRef {
+  std::vector<float> o;
+  std::vector<double> tol;  // per element of o
+};
+Bf16AttnRef ref_attention_bf16(const k::AttnDesc& d, const float* q, const float* kk,
+                               const float* v, const int32_t* kv_valid) {
+  const int64_t hd = d.H * d.dh;
+  const int64_t ldq = d.ldq ? d.ldq : hd, ldk = d.ldk ? d.ldk : hd, ldv = d.ldv ? d.ldv : hd;
+  const double scale = d.scale != 0 ? d.scale : 1.0 / std::sqrt(double(d.dh));
+  const double qs = scale / std::log(2.0), u = std::ldexp(1.0, -24);
+  Bf16AttnRef r;
+  r.o.assign(size_t(d.B * d.Nq * hd), 0.f);
+  r.tol.assign(r.o.size(), 0.0);
+  for (int64_t b = 0; b < d.B; ++b)
+    for (int64_t h = 0; h < d.H; ++h)
+      for (int64_t n = 0; n < d.Nq; ++n) {
+        std::vector<int64_t> keys;
+        for (int64_t m = 0; m < d.Nk; ++m)
+          if (!(kv_valid && m >= kv_valid[b]) && !(d.causal && m > n)) keys.push_back(m);
+        const size_t nk = keys.size();
+        std::vector<double> t(nk), e(nk), p(nk), flip(nk);
+        double mx = d.zero_attn ? 0.0 : -INFINITY, emax = 0;
+        for (size_t j = 0; j < nk; ++j) {
+          double s = 0, sabs = 0;
+          for (int64_t c = 0; c < d.dh; ++c) {
+            const double x = double(bf16r(q[(b * d.Nq + n) * ldq + h * d.dh + c])) *
+                             bf16r(kk[(b * d.Nk + keys[j]) * ldk + h * d.dh + c]);
+            s += x;
+            sabs += std::fabs(x);
+          }
+          t[j] = qs * s;
+          e[j] = std::fabs(qs) * double(d.dh + 2) * u * sabs + 2 * u * std::fabs(t[j]);
+          mx = std::max(mx, t[j]);
+          emax = std::max(emax, e[j]);
+        }
+        double l = 0, fl = 0;
+        for (size_t j = 0; j < nk; ++j) {
+          const double pe = std::exp2(t[j] - mx);
+          p[j] = bf16r(float(pe));
+          const double w = 2 * (std::log(2.0) * (e[j] + emax + u * std::fabs(t[j] - mx)) + 2 * u);
+          flip[j] = std::fabs(double(bf16r(float(pe * (1 + w)))) - bf16r(float(pe * (1 - w))));
+          l += p[j];
+          fl += flip[j];
+        }
+        const double z = d.zero_attn ? std::exp2(-mx) : 0.0;
+        l += z;
+        if (!(l > 0)) continue;  // no key: o = 0 exactly
+        for (int64_t c = 0; c < d.dh; ++c) {
+          double acc = 0, aabs = 0, fv = 0;
+          for (size_t j = 0; j < nk; ++j) {
+            const double vj = bf16r(v[(b * d.Nk + keys[j]) * ldv + h * d.dh + c]);
+            acc += p[j] * vj;
+            aabs += p[j] * std::fabs(vj);
+            fv += flip[j] * std::fabs(vj);
+          }
+          const double oc = acc / l;
+          const size_t idx = size_t((b * d.Nq + n) * hd + h * d.dh + c);
+          r.o[idx] = float(oc);
+          const double f32 = 2 * ((2.0 * double(nk) + 8) * u * (aabs / l + std::fabs(oc)) +
+                                  std::fabs(oc) * z / l * (std::log(2.0) * emax + 4 * u));
+          r.tol[idx] = f32 + (fv + std::fabs(oc) * fl) / l + 1e-30;
+        }
+      }
+  return r;
+}
+
+TEST(Attention, Bf16AmxMatchesBf16Reference) {
+  if (!k::cpu_has_amx()) {
+    GTEST_SKIP() << "no AMX-BF16 on this CPU: the bf16 flag runs f32";
+  }
+  // {B, Nq, Nk, H, dh, zero_attn, causal, mask, strided, qmag}; dh 40: not a multiple of 32
+  const AttnCase cases[] = {{1, 1, 1, 1, 64, false, false, false, false},
+                            {1, 1, 1, 1, 64, true, false, false, false},
+                            {2, 37, 37, 3, 64, true, false, true, true},
+                            {1, 37, 100, 2, 128, false, false, false, true},
+                            {2, 100, 100, 2, 64, false, true, false, false},
+                            {2, 100, 37, 1, 128, true, true, true, true},
+                            {2, 37, 100, 3, 40, true, false, true, false},
+                            {2, 100, 100, 1, 40, false, true, true, true},
+                            {2, 100, 1, 2, 64, false, false, false, false},
+                            {2, 1, 100, 3, 128, true, false, true, false},
+                            {2, 37, 37, 2, 64, false, false, true, false},
+                            {2, 100, 100, 2, 64, true, false, false, true, 20.f},
+                            {1, 37, 100, 2, 128, false, true, false, false, 40.f}};
+  const k::Isa saved = k::isa();
+  const int saved_threads = omp_get_max_threads();
+  k::set_isa(k::Isa::avx512);
+  k::set_amx(true);
+  for (int threads : {1, 2})
+    for (const AttnCase& c : cases) {
+      omp_set_num_threads(threads);
+      SCOPED_TRACE("threads " + std::to_string(threads) + " B " + std::to_string(c.B) + " Nq " +
+                   std::to_string(c.Nq) + " Nk " + std::to_string(c.Nk) + " H " +
+                   std::to_string(c.H) + " dh " + std::to_string(c.dh) + " zero " +
+                   std::to_string(c.zero_attn) + " causal " + std::to_string(c.causal) + " mask " +
+                   std::to_string(c.mask) + " qmag " + std::to_string(c.qmag));
+      const int64_t hd = c.H * c.dh;
+      k::AttnDesc d;
+      d.B = c.B;
+      d.Nq = c.Nq;
+      d.Nk = c.Nk;
+      d.H = c.H;
+      d.dh = c.dh;
+      d.zero_attn = c.zero_attn;
+      d.causal = c.causal;
+      d.bf16 = true;
+      const int64_t ld = c.strided ? 3 * hd + 1 : hd;
+      d.ldq = d.ldk = d.ldv = ld;
+      d.ldo = c.strided ? hd + 5 : hd;
+      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
+      auto kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
+      auto vb = random_floats(size_t(c.B * c.Nk * ld), 3);
+      const float* q = qb.data() + (c.strided ? 1 : 0);
+      const float* kk = kb.data() + (c.strided ? hd + 1 : 0);
+      const float* v = vb.data() + (c.strided ? 2 * hd : 0);
+      // item 0: some keys masked; item 1: all masked (o = 0, or the zero key's o = 0)
+      std::vector<int32_t> valid(size_t(c.B), 0);
+      valid[0] = int32_t(std::max<int64_t>(1, c.Nk - 3));
+      const int32_t* kv = c.mask ? valid.data() : nullptr;
+      std::vector<float> o(size_t(c.B * c.Nq * d.ldo), 7.f);
+      k::attention(d, q, kk, v, o.data(), kv);
+      const Bf16AttnRef ref = ref_attention_bf16(d, q, kk, v, kv);
+      const std::vector<float> got = block(o.data(), d.ldo, c.B * c.Nq, hd);
+      int bad = 0;
+      double worst = 0;  // largest |error| / tolerance
+      for (size_t i = 0; i < got.size(); ++i) {
+        const double err = std::fabs(double(got[i]) - ref.o[i]);
+        worst = std::max(worst, err / ref.tol[i]);
+        if (!(err <= ref.tol[i]) && bad++ < 3) {
+          ADD_FAILURE() << "element " << i << ": " << got[i] << " vs " << ref.o[i] << " (tol "
+                        << ref.tol[i] << ")";
+        }
+      }
+      EXPECT_EQ(bad, 0) << "worst error / tolerance " << worst;
+      // the columns past each o row are untouched
+      if (c.strided) {
+        EXPECT_EQ(o[size_t(hd)], 7.f);
+      }
+      // not the f32 kernel: bf16 rounding is visible (P and v alone differ by ~2^-9)
+      if (c.Nk > 1 && !c.mask) {
+        d.bf16 = false;
+        std::vector<float> of(o.size(), 7.f);
+        k::attention(d, q, kk, v, of.data(), kv);
+        EXPECT_GT(rel_err(got, block(of.data(), d.ldo, c.B * c.Nq, hd)), 1e-4);
+      }
+    }
+  k::set_isa(saved);
+  omp_set_num_threads(saved_threads);
+}
+
+// Without AMX (or with it switched off) bf16 attention is the f32 kernel, bit for bit.
+TEST(Attention, Bf16WithoutAmxIsF32) {
+  const bool saved_amx = k::amx_enabled();
+  k::set_amx(false);
+  k::AttnDesc d;
+  d.B = 2;
+  d.Nq = d.Nk = 37;
+  d.H = 2;
+  d.dh = 64;
+  d.zero_attn = true;
+  const size_t n = size_t(d.B * d.Nq * d.H * d.dh);
+  auto q = random_floats(n, 1), kk = random_floats(n, 2), v = random_floats(n, 3);
+  std::vector<float> o32(n), o16(n);
+  k::attention(d, q.data(), kk.data(), v.data(), o32.data(), nullptr);
+  d.bf16 = true;
+  k::attention(d, q.data(), kk.data(), v.data(), o16.data(), nullptr);
+  EXPECT_EQ(o32, o16);
+  k::set_amx(saved_amx || !k::cpu_has_amx());
 }
 
 // ------------------------------------------------------------------ conv1d
