@@ -35,7 +35,8 @@ void add_bench(CLI::App& app) {
       ->capture_default_str();
   sub->add_option("--threads", threads, "worker threads, 1 or more (default, 0: all cores)");
   sub->add_option("--precision", precision,
-                  "fp32 | bf16: precision of the weights in matrix products")
+                  "fp32 | bf16: precision of matrix products (weights and inputs; bf16 also "
+                  "runs attention in bf16 on CPUs with AMX)")
       ->capture_default_str();
   sub->add_flag("--json", json,
                 "print one JSON object on stdout (seconds_per_sample, seconds_per_call, ...)");

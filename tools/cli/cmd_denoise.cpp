@@ -28,7 +28,8 @@ void add_denoise(CLI::App& app) {
       ->required();
   sub->add_option("--threads", threads, "worker threads, 1 or more (default, 0: all cores)");
   sub->add_option("--precision", precision,
-                  "fp32 | bf16: precision of the weights in matrix products")
+                  "fp32 | bf16: precision of matrix products (weights and inputs; bf16 also "
+                  "runs attention in bf16 on CPUs with AMX)")
       ->capture_default_str();
   sub->callback([] {
     set_threads(threads);

@@ -47,8 +47,8 @@ void add_common(CLI::App* sub, GenArgs& a) {
       ->capture_default_str();
   sub->add_option("--threads", a.threads, "worker threads, 1 or more (default, 0: all cores)");
   sub->add_option("--precision", a.precision,
-                  "fp32 | bf16: precision of the weights in matrix products (bf16 needs "
-                  "AVX-512 BF16 to be fast)")
+                  "fp32 | bf16: precision of matrix products, and of attention on CPUs "
+                  "with AMX (bf16 needs AVX-512 BF16 to be fast)")
       ->capture_default_str();
   sub->add_option("--out", a.out,
                   "output .npy: denormalized motion (B, T, 2, 262) float32; with --raw the "
