@@ -25,6 +25,7 @@
 #include <cmath>
 #include <vector>
 
+#include "kernels/amx_tiles.h"
 #include "kernels/attention_impl.h"
 #include "kernels/dense_isa.h"
 #include "kernels/parallel.h"
@@ -36,23 +37,6 @@ using A = xsimd::avx512f;
 using V = xsimd::batch<float, A>;
 
 constexpr int64_t kRowBlock = 32;  // query rows per block: two A tiles
-
-struct alignas(64) TileConfig {
-  uint8_t palette = 1, start_row = 0, reserved[14] = {};
-  uint16_t colsb[16] = {};
-  uint8_t rows[16] = {};
-};
-void configure_tiles() {
-  TileConfig c;
-  for (int i = 0; i < 8; ++i) {
-    c.rows[i] = 16;
-    c.colsb[i] = 64;
-  }
-  // GCC 12 does not see ldtilecfg read the struct and drops the stores above once this is
-  // inlined (a #GP on the all-zero config): make them visible
-  __asm__ __volatile__("" : : "r"(&c) : "memory");
-  _tile_loadconfig(&c);
-}
 
 int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
 // The first n of 16 lanes (n <= 0: none).
@@ -328,7 +312,7 @@ void attention_bf16_amx(const AttnDesc& d, const float* q, const float* k, const
   const int64_t tasks = bh * chunks;
   parallel_team(threads > 1 && tasks > 1, [&](int, int) {
     prepare(d);
-    configure_tiles();
+    configure_tiles_16x64();
     team_for_dynamic(tasks, [&](int64_t t) {
       const int64_t b = t / (d.H * chunks), h = (t / chunks) % d.H, c = t % chunks;
       task(d, q, k, v, o, kv_valid, b, h, c * step, std::min(d.Nq, (c + 1) * step));

@@ -8,6 +8,7 @@
 // of K; then the C tiles go through a 4 KiB buffer to the epilogue Y = act(C + b) + R.
 #include <immintrin.h>
 
+#include "kernels/amx_tiles.h"
 #include "kernels/gemm_impl.h"
 
 namespace tmo::k::detail {
@@ -15,22 +16,6 @@ namespace tmo::k::detail {
 namespace {
 using A = xsimd::avx512f;
 using V = xsimd::batch<float, A>;
-
-struct alignas(64) TileConfig {
-  uint8_t palette = 1, start_row = 0, reserved[14] = {};
-  uint16_t colsb[16] = {};
-  uint8_t rows[16] = {};
-};
-
-// All eight tiles 16 rows x 64 bytes: A (32 bf16), B (16 pairs of bf16), C (16 f32).
-void configure_tiles() {
-  TileConfig c;
-  for (int i = 0; i < 8; ++i) {
-    c.rows[i] = 16;
-    c.colsb[i] = 64;
-  }
-  _tile_loadconfig(&c);
-}
 
 // Y rows [m, m + rows) x columns [n0, n0 + ncols) from buf (32 x 32 f32).
 void epilogue(const GemmArgs& g, const float* buf, int64_t m, int64_t rows, int64_t n0,
@@ -85,7 +70,7 @@ void block(const GemmArgs& g, const uint16_t* x, const uint16_t* w, float* buf) 
 void gemm_bf16_amx(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1) {
   const auto* W = static_cast<const uint16_t*>(g.Wp);
   alignas(64) float buf[32 * 32];
-  configure_tiles();
+  configure_tiles_16x64();
   for (int64_t p = p0; p < p1; ++p)
     for (int64_t h = 0; h < 2; ++h) {
       const int64_t n0 = p * kPanel + h * 32;

@@ -132,10 +132,12 @@ TEST_P(GoldenTest, GenerateRawEndToEnd) {
   EXPECT_LT(test::rel_err(got.f32, want.f32), kTol);
 }
 
-// bf16 matrix products: inputs and weights rounded to 8 mantissa bits (relative error 2^-9
-// each), float32 accumulation. One network call of these sizes (K <= 3072) then carries about
-// 2^-8 * sqrt(depth) relative error per layer: we hold it to 3e-2 of the largest magnitude,
-// ~100x looser than float32, and still far below the signal (a broken kernel gives O(1)).
+// bf16 matrix products: inputs and weights rounded to 8 significant bits (relative error
+// <= 2^-8 each), float32 accumulation; with AMX also attention's q, k, v and softmax weights.
+// Random rounding errors average out over K (<= 3072), so one layer carries about 2^-8 relative
+// error and the network about 2^-8 * sqrt(depth): we hold it to 3e-2 of the largest magnitude
+// (measured 0.7e-2 to 1.5e-2), ~100x looser than float32, and still far below the signal (a
+// broken kernel gives O(1)).
 TEST_P(GoldenTest, DenoiseBf16WithinBound) {
   TMO_REQUIRE_GOLDEN(dir, GetParam());
   Golden g = load(GetParam(), dir);

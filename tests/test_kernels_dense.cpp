@@ -148,9 +148,9 @@ TEST(Matmul, StridedAndInPlaceResidual) {
       /*amx=*/true);
 }
 
-// bf16: inputs are rounded to bf16 (8 significant bits: relative rounding error <= 2^-9
-// each), so a product x w carries relative error <= (1 + 2^-9)^2 - 1 < 2^-8 * 1.001, and the
-// sum's error is bounded by 2^-8 * 1.001 * sum_k |x_k w_k|, plus float32 accumulation
+// bf16: inputs are rounded to bf16 (8 significant bits: relative rounding error <= 2^-8
+// each), so a product x w carries relative error <= (1 + 2^-8)^2 - 1 < 2^-7 * 1.002, and the
+// sum's error is bounded by 2^-7 * 1.002 * sum_k |x_k w_k|, plus float32 accumulation
 // (<= K * 2^-24 * sum |x w|) and the bias rounding (none: bias stays f32). GELU's slope
 // is below 1.13, so the bound is multiplied by 1.13 after it. Checked element-wise, and
 // the result must also match, to float32 accuracy, the product of the rounded inputs.
