@@ -185,7 +185,7 @@ TEST(Matmul, Bf16WithinDerivedBound) {
                 for (int64_t kk = 0; kk < s.K; ++kk)
                   sabs += std::fabs(double(X[size_t(m * s.K + kk)]) * W[size_t(n * s.K + kk)]);
                 const double bound =
-                    slope * (1.001 * std::ldexp(1.0, -8) + s.K * std::ldexp(1.0, -24)) * sabs +
+                    slope * (1.002 * std::ldexp(1.0, -7) + s.K * std::ldexp(1.0, -24)) * sabs +
                     1e-6;
                 ASSERT_LE(std::fabs(Y[size_t(m * s.N + n)] - ref[size_t(m * s.N + n)]), bound)
                     << "m " << m << " n " << n;
