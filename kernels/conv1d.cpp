@@ -2,7 +2,9 @@
 //   im2col  Xc[b*T + t][j*Cin + i] = x[b, t + (j - (Kw-1)/2) * dil, i]   (0 outside 0..T-1)
 //   weights Wr[o][j*Cin + i]       = W[o, i, j]
 //   y = act(Xc Wr^T + bias) (+ R)
-// Kw = 1 needs no im2col: the product reads x directly.
+// Kw = 1 needs no im2col: the product reads x directly. When the product takes bf16 input
+// (AVX512-BF16, AMX), the im2col is written in bf16 straight into its input buffer: one pass
+// over x instead of an f32 im2col that the product then reads again to convert.
 #include <algorithm>
 #include <cstring>
 #include <string>
@@ -46,7 +48,7 @@ Conv1d::~Conv1d() = default;
 
 size_t Conv1d::scratch_floats() const {
   const Conv1dDesc& d = impl_->d;
-  return d.Kw == 1 ? 0 : size_t(d.B * d.max_T * d.Kw * d.Cin);
+  return d.Kw == 1 || impl_->mm->bf16_input(nullptr) ? 0 : size_t(d.B * d.max_T * d.Kw * d.Cin);
 }
 
 void Conv1d::run(const float* x, float* y, int64_t T, float* scratch, const float* R) const {
@@ -54,8 +56,25 @@ void Conv1d::run(const float* x, float* y, int64_t T, float* scratch, const floa
   if (T < 1 || T > d.max_T)
     throw Error("conv1d: T=" + std::to_string(T) + " outside 1.." + std::to_string(d.max_T));
   if (d.Kw == 1) return impl_->mm->run(x, y, d.B * T, R);
-  if (!scratch) throw Error("conv1d: scratch buffer missing");
   const int64_t KC = d.Kw * d.Cin, half = (d.Kw - 1) / 2, rows = d.B * T;
+  int64_t ld = 0;
+  if (uint16_t* xb = impl_->mm->bf16_input(&ld)) {
+    detail::parallel_for(rows, detail::worth_threads(rows * KC), [&](int64_t r) {
+      const int64_t b = r / T, t = r % T;
+      uint16_t* row = xb + r * ld;
+      for (int64_t j = 0; j < d.Kw; ++j) {
+        const int64_t s = t + (j - half) * d.dil;
+        uint16_t* dst = row + j * d.Cin;
+        if (s < 0 || s >= T)
+          std::memset(dst, 0, sizeof(uint16_t) * size_t(d.Cin));
+        else
+          detail::to_bf16_rows_avx512(x + (b * T + s) * d.Cin, d.Cin, dst, d.Cin, 0, 1, d.Cin);
+      }
+      std::memset(row + KC, 0, sizeof(uint16_t) * size_t(ld - KC));  // K's padding
+    });
+    return impl_->mm->run_bf16_input(y, rows, R);
+  }
+  if (!scratch) throw Error("conv1d: scratch buffer missing");
   detail::parallel_for(rows, detail::worth_threads(rows * KC), [&](int64_t r) {
     const int64_t b = r / T, t = r % T;
     for (int64_t j = 0; j < d.Kw; ++j) {

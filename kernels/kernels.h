@@ -75,11 +75,17 @@ class Matmul {
   Matmul& operator=(const Matmul&) = delete;
   // M <= max_M rows. R is read only when desc.residual.
   void run(const float* X, float* Y, int64_t M, const float* R = nullptr) const;
+  // The bf16 products (AVX512-BF16, AMX) convert X into a (max_M, ld) bf16 buffer first: a
+  // producer that can write bf16 itself fills it (columns K..ld zero) and calls
+  // run_bf16_input instead of run. Null (and ld 0) on the f32 and emulated paths.
+  uint16_t* bf16_input(int64_t* ld) const;
+  void run_bf16_input(float* Y, int64_t M, const float* R = nullptr) const;
   const MatmulDesc& desc() const;
   const char* impl_name() const;  // the kernel in use, e.g. "tmo:avx512_bf16 6x64"
   size_t scratch_bytes() const;   // the object's activation buffer (bf16), for the planner
 
  private:
+  void run_impl(const float* X, float* Y, int64_t M, const float* R) const;
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
@@ -175,7 +181,8 @@ class Conv1d {
   Conv1d(const Conv1d&) = delete;
   Conv1d& operator=(const Conv1d&) = delete;
   // x (B, T, Cin) contiguous, y (B, T, Cout) contiguous; T <= max_T. scratch: at least
-  // scratch_floats() floats (the im2col buffer), owned by the caller.
+  // scratch_floats() floats (the im2col buffer), owned by the caller; none (0) when Kw = 1 or
+  // the product takes bf16 input (the im2col is then written in bf16, in the product's buffer).
   void run(const float* x, float* y, int64_t T, float* scratch, const float* R = nullptr) const;
   size_t scratch_floats() const;
 

@@ -106,7 +106,24 @@ size_t Matmul::scratch_bytes() const {
   return impl_->Xb.size() * sizeof(uint16_t) + impl_->Xr.size() * sizeof(float);
 }
 
+uint16_t* Matmul::bf16_input(int64_t* ld) const {
+  const bool bf16 = impl_->mode == Mode::bf16_hw || impl_->mode == Mode::bf16_amx;
+  if (ld) *ld = bf16 ? impl_->Kp : 0;
+  return bf16 ? impl_->Xb.data() : nullptr;
+}
+
+void Matmul::run_bf16_input(float* Y, int64_t M, const float* R) const {
+  if (!bf16_input(nullptr)) throw Error("matmul: run_bf16_input on a product without bf16 input");
+  run_impl(nullptr, Y, M, R);
+}
+
 void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
+  if (!X) throw Error("matmul: X is null");
+  run_impl(X, Y, M, R);
+}
+
+// X null: the bf16 input buffer is already filled.
+void Matmul::run_impl(const float* X, float* Y, int64_t M, const float* R) const {
   Impl& I = *impl_;
   const MatmulDesc& d = I.d;
   if (M < 0 || M > d.max_M)
@@ -146,7 +163,7 @@ void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
   const bool par = tasks > 1 && M * d.N * d.K >= (int64_t(1) << 18);
   parallel_team(par, [&](int, int) {
     // bf16 activations: X -> Xb (or rounded f32 copy when the CPU lacks AVX512-BF16)
-    if (I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx)
+    if ((I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx) && X)
       team_for(M,
                [&](int64_t r) { to_bf16_rows_avx512(X, d.ldx, I.Xb.data(), I.Kp, r, r + 1, d.K); });
     else if (I.mode == Mode::bf16_emulated)

@@ -663,6 +663,41 @@ TEST(Conv1d, MatchesReference) {
   });
 }
 
+// bf16: the im2col is written in bf16 straight into the product's input (AVX512-BF16, AMX),
+// or rounded f32 (emulated): either way it equals the f32 convolution of the bf16-rounded x
+// and W, to float32 accumulation accuracy.
+TEST(Conv1d, Bf16MatchesReferenceOfRoundedInputs) {
+  each_config(
+      [] {
+        for (int64_t Cin : {7, 40})
+          for (int64_t dil : {1, 2})
+            for (int64_t T : {1, 2, 37}) {
+              k::Conv1dDesc d;
+              d.B = 2;
+              d.max_T = 40;
+              d.Cin = Cin;
+              d.Cout = 33;
+              d.Kw = 3;
+              d.dil = dil;
+              d.act = Act::silu;
+              d.residual = true;
+              d.wtype = k::WType::bf16;
+              auto W = random_floats(size_t(d.Cout * d.Cin * 3), 5);
+              auto bias = random_floats(size_t(d.Cout), 6);
+              auto x = random_floats(size_t(d.B * T * d.Cin), 7);
+              auto R = random_floats(size_t(d.B * T * d.Cout), 8);
+              k::Conv1d conv(d, W.data(), bias.data());
+              std::vector<float> scratch(conv.scratch_floats()), y(size_t(d.B * T * d.Cout));
+              conv.run(x.data(), y.data(), T, scratch.empty() ? nullptr : scratch.data(), R.data());
+              for (float& v : W) v = bf16r(v);
+              for (float& v : x) v = bf16r(v);
+              auto ref = ref_conv1d(d, T, x.data(), W.data(), bias.data(), R.data());
+              EXPECT_LT(rel_err(y, ref), 1e-5) << Cin << " " << dil << " " << T;
+            }
+      },
+      /*amx=*/true);
+}
+
 TEST(Kernels, ConvNormsElementwiseMakeNoHeapAllocation) {
   omp_set_num_threads(2);
   const int64_t B = 2, T = 210, C = 512;
