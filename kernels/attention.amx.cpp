@@ -164,31 +164,8 @@ void block(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, in
 
   // S = Qb K^T
   for (int64_t j0 = 0; j0 < kr; j0 += 32) {
-    _tile_zero(0);
-    _tile_zero(1);
-    if (RT == 2) {
-      _tile_zero(2);
-      _tile_zero(3);
-    }
     const uint16_t* kt = kv + (j0 / 16) * chunks * 512;
-    for (int64_t c = 0; c < chunks; ++c) {
-      _tile_loadd(6, kt + c * 512, 64);
-      _tile_loadd(7, kt + (chunks + c) * 512, 64);
-      _tile_loadd(4, qb + c * 32, dhp * 2);
-      _tile_dpbf16ps(0, 4, 6);
-      _tile_dpbf16ps(1, 4, 7);
-      if (RT == 2) {
-        _tile_loadd(5, qb + 16 * dhp + c * 32, dhp * 2);
-        _tile_dpbf16ps(2, 5, 6);
-        _tile_dpbf16ps(3, 5, 7);
-      }
-    }
-    _tile_stored(0, S + j0, ldS * 4);
-    _tile_stored(1, S + j0 + 16, ldS * 4);
-    if (RT == 2) {
-      _tile_stored(2, S + 16 * ldS + j0, ldS * 4);
-      _tile_stored(3, S + 16 * ldS + j0 + 16, ldS * 4);
-    }
+    tile_block_32<RT>(qb, dhp, kt, kt + chunks * 512, 512, 64, chunks, S + j0, ldS);
   }
 
   // softmax per row: P = bf16(2^(t - m)), inv = 1 / sum P
@@ -246,31 +223,8 @@ void block(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, in
   // O = P V, 32 output channels at a time
   alignas(64) float buf[32 * 32];
   for (int64_t cb = 0; cb < chunks; ++cb) {
-    _tile_zero(0);
-    _tile_zero(1);
-    if (RT == 2) {
-      _tile_zero(2);
-      _tile_zero(3);
-    }
-    for (int64_t kc = 0; kc < kr / 32; ++kc) {
-      const uint16_t* vt = vv + (kc * (dhp / 16) + 2 * cb) * 512;
-      _tile_loadd(6, vt, 64);
-      _tile_loadd(7, vt + 512, 64);
-      _tile_loadd(4, P + kc * 32, ldP * 2);
-      _tile_dpbf16ps(0, 4, 6);
-      _tile_dpbf16ps(1, 4, 7);
-      if (RT == 2) {
-        _tile_loadd(5, P + 16 * ldP + kc * 32, ldP * 2);
-        _tile_dpbf16ps(2, 5, 6);
-        _tile_dpbf16ps(3, 5, 7);
-      }
-    }
-    _tile_stored(0, buf, 128);
-    _tile_stored(1, buf + 16, 128);
-    if (RT == 2) {
-      _tile_stored(2, buf + 16 * 32, 128);
-      _tile_stored(3, buf + 16 * 32 + 16, 128);
-    }
+    const uint16_t* vt = vv + 2 * cb * 512;
+    tile_block_32<RT>(P, ldP, vt, vt + 512, (dhp / 16) * 512, 64, kr / 32, buf, 32);
     const int64_t ncols = std::min<int64_t>(32, dh - cb * 32);
     for (int64_t i = 0; i < rows; ++i) {
       float* orow = o + (b * d.Nq + n + i) * d.ldo + h * dh + cb * 32;

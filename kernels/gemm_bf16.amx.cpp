@@ -34,36 +34,6 @@ void epilogue(const GemmArgs& g, const float* buf, int64_t m, int64_t rows, int6
   }
 }
 
-// C (rows x 32, rows <= 32, with RT = 1 or 2 row tiles) for k over all of Kp.
-template <int RT>
-void block(const GemmArgs& g, const uint16_t* x, const uint16_t* w, float* buf) {
-  const int64_t ldx = g.Kp * 2;
-  _tile_zero(0);
-  _tile_zero(1);
-  if (RT == 2) {
-    _tile_zero(2);
-    _tile_zero(3);
-  }
-  for (int64_t k = 0; k < g.Kp; k += 32) {
-    const uint16_t* wk = w + k * kPanel;  // pair k/2, column 0 of this half-panel
-    _tile_loadd(6, wk, 256);
-    _tile_loadd(7, wk + 32, 256);
-    _tile_loadd(4, x + k, ldx);
-    _tile_dpbf16ps(0, 4, 6);
-    _tile_dpbf16ps(1, 4, 7);
-    if (RT == 2) {
-      _tile_loadd(5, x + 16 * g.Kp + k, ldx);
-      _tile_dpbf16ps(2, 5, 6);
-      _tile_dpbf16ps(3, 5, 7);
-    }
-  }
-  _tile_stored(0, buf, 128);
-  _tile_stored(1, buf + 16, 128);
-  if (RT == 2) {
-    _tile_stored(2, buf + 16 * 32, 128);
-    _tile_stored(3, buf + 16 * 32 + 16, 128);
-  }
-}
 }  // namespace
 
 // Rows [m0, m1) (m0 a multiple of 16) x panels [p0, p1).
@@ -80,10 +50,11 @@ void gemm_bf16_amx(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_
       for (int64_t m = m0; m < m1; m += 32) {
         const int64_t rows = m1 - m < 32 ? m1 - m : 32;
         const uint16_t* x = g.Xb + m * g.Kp;
+        // k step 32: pair 16 s, 16 k-pairs of 64 columns x 2 per B tile
         if (rows > 16)
-          block<2>(g, x, w, buf);
+          tile_block_32<2>(x, g.Kp, w, w + 32, 32 * kPanel, 256, g.Kp / 32, buf, 32);
         else
-          block<1>(g, x, w, buf);
+          tile_block_32<1>(x, g.Kp, w, w + 32, 32 * kPanel, 256, g.Kp / 32, buf, 32);
         epilogue(g, buf, m, rows, n0, ncols);
       }
     }
