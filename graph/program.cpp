@@ -128,6 +128,14 @@ size_t Program::live_nodes() const {
   return n;
 }
 
+std::string Program::matmul_kernel() const {
+  for (const auto& kn : kerns_) {
+    if (kn->mm) return kn->mm->impl_name();
+    if (kn->dm) return std::string("oneDNN ") + kn->dm->impl_name();
+  }
+  return "";
+}
+
 double Program::flops_per_run() const {
   double f = 0;
   for (size_t i = 0; i < kerns_.size(); ++i)

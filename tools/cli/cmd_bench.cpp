@@ -87,15 +87,8 @@ void add_bench(CLI::App& app) {
     const long long rss = (long long)ru.ru_maxrss * 1024;
     const int nthreads = omp_get_max_threads();
     const std::string src = model.empty() ? "preset:" + preset : model;
-    // the matrix-product kernel the programs use (chosen from precision, CPU and TIMOTION_AMX)
-    std::string kernel = "oneDNN";
-    if (matmul == "native") {
-      k::MatmulDesc md;
-      md.max_M = md.K = md.N = 1;
-      md.wtype = opt.wtype;
-      const float one = 1.f;
-      kernel = k::Matmul(md, &one, nullptr).impl_name();
-    }
+    // the matrix-product kernel compiled in (chosen from precision, CPU and TIMOTION_AMX)
+    const std::string kernel = s.net().program().matmul_kernel();
     if (profile) print_profile({&s.net().program(), &s.net().embed_program()}, sample_s, steps);
     if (json) {
       std::printf(
