@@ -14,6 +14,11 @@ struct alignas(64) TileConfig {
   uint8_t rows[16] = {};
 };
 
+// The first n of 16 lanes (n <= 0: none).
+inline __mmask16 first_lanes(int64_t n) {
+  return n >= 16 ? __mmask16(0xffff) : n <= 0 ? __mmask16(0) : __mmask16((1u << n) - 1u);
+}
+
 // Tile configuration is per thread: every thread that runs tile code loads it first.
 inline void configure_tiles_16x64() {
   TileConfig c;

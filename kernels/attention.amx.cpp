@@ -39,14 +39,10 @@ using V = xsimd::batch<float, A>;
 constexpr int64_t kRowBlock = 32;  // query rows per block: two A tiles
 
 int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
-// The first n of 16 lanes (n <= 0: none).
-__mmask16 first(int64_t n) {
-  return n >= 16 ? __mmask16(0xffff) : n <= 0 ? __mmask16(0) : __mmask16((1u << n) - 1u);
-}
 // x[0..n) (n <= 32; the rest zero) rounded to 32 bf16, in order.
 __m512i bf16x32(const float* x, int64_t n) {
-  const __m512 lo = _mm512_maskz_loadu_ps(first(n), x);
-  const __m512 hi = _mm512_maskz_loadu_ps(first(n - 16), x + 16);
+  const __m512 lo = _mm512_maskz_loadu_ps(first_lanes(n), x);
+  const __m512 hi = _mm512_maskz_loadu_ps(first_lanes(n - 16), x + 16);
   return (__m512i)_mm512_cvtne2ps_pbh(hi, lo);  // [lo | hi]
 }
 
@@ -133,7 +129,7 @@ void pack_v(const float* v, int64_t ldv, int64_t nk, int64_t nkp, int64_t dh, in
     const float* b = 2 * p + 1 < nk ? v + (2 * p + 1) * ldv : nullptr;
     uint16_t* base = vv + (p / 16) * groups * 512 + (p % 16) * 32;
     for (int64_t g = 0; g < groups; ++g) {
-      const __mmask16 m = first(dh - g * 16);
+      const __mmask16 m = first_lanes(dh - g * 16);
       const __m512 lo = a ? _mm512_maskz_loadu_ps(m, a + g * 16) : _mm512_setzero_ps();
       const __m512 hi = b ? _mm512_maskz_loadu_ps(m, b + g * 16) : _mm512_setzero_ps();
       const __m512i x = _mm512_permutexvar_epi16(interleave, (__m512i)_mm512_cvtne2ps_pbh(hi, lo));
@@ -183,11 +179,11 @@ void block(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, in
     int64_t j = 0;
     if (qs >= 0) {
       for (; j + 16 <= lim; j += 16) vm = _mm512_max_ps(vm, _mm512_loadu_ps(sr + j));
-      if (j < lim) vm = _mm512_max_ps(vm, _mm512_mask_loadu_ps(ninf, first(lim - j), sr + j));
+      if (j < lim) vm = _mm512_max_ps(vm, _mm512_mask_loadu_ps(ninf, first_lanes(lim - j), sr + j));
     } else {
       const __m512 pinf = _mm512_set1_ps(INFINITY);
       for (; j + 16 <= lim; j += 16) vm = _mm512_min_ps(vm, _mm512_loadu_ps(sr + j));
-      if (j < lim) vm = _mm512_min_ps(vm, _mm512_mask_loadu_ps(pinf, first(lim - j), sr + j));
+      if (j < lim) vm = _mm512_min_ps(vm, _mm512_mask_loadu_ps(pinf, first_lanes(lim - j), sr + j));
     }
     float m =
         lim > 0 ? (qs >= 0 ? _mm512_reduce_max_ps(vm) : _mm512_reduce_min_ps(vm)) * qs : -INFINITY;
@@ -210,8 +206,8 @@ void block(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, in
     for (; j < kr; j += 32) {  // the last block: keys >= lim masked (P = 0)
       const __m512 x0 = _mm512_fmadd_ps(_mm512_loadu_ps(sr + j), vqs, vnm);
       const __m512 x1 = _mm512_fmadd_ps(_mm512_loadu_ps(sr + j + 16), vqs, vnm);
-      const V p0 = exp2_softmax<A>(V(_mm512_mask_mov_ps(ninf, first(lim - j), x0)));
-      const V p1 = exp2_softmax<A>(V(_mm512_mask_mov_ps(ninf, first(lim - j - 16), x1)));
+      const V p0 = exp2_softmax<A>(V(_mm512_mask_mov_ps(ninf, first_lanes(lim - j), x0)));
+      const V p1 = exp2_softmax<A>(V(_mm512_mask_mov_ps(ninf, first_lanes(lim - j - 16), x1)));
       const __m512bh pb = _mm512_cvtne2ps_pbh(p1, p0);
       _mm512_storeu_si512(pr + j, (__m512i)pb);
       L = _mm512_dpbf16_ps(L, pb, ones);
@@ -229,8 +225,9 @@ void block(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, in
     for (int64_t i = 0; i < rows; ++i) {
       float* orow = o + (b * d.Nq + n + i) * d.ldo + h * dh + cb * 32;
       const __m512 vi = _mm512_set1_ps(inv[i]);
-      _mm512_mask_storeu_ps(orow, first(ncols), _mm512_mul_ps(_mm512_load_ps(buf + i * 32), vi));
-      _mm512_mask_storeu_ps(orow + 16, first(ncols - 16),
+      _mm512_mask_storeu_ps(orow, first_lanes(ncols),
+                            _mm512_mul_ps(_mm512_load_ps(buf + i * 32), vi));
+      _mm512_mask_storeu_ps(orow + 16, first_lanes(ncols - 16),
                             _mm512_mul_ps(_mm512_load_ps(buf + i * 32 + 16), vi));
     }
   }

@@ -51,40 +51,49 @@ size_t Conv1d::scratch_floats() const {
   return d.Kw == 1 || impl_->mm->bf16_input(nullptr) ? 0 : size_t(d.B * d.max_T * d.Kw * d.Cin);
 }
 
+// im2col, every row r = b*T + t in parallel: tap(r, j, src) for each tap j, with src the
+// row of x it reads (null: outside 0..T-1, zeros).
+namespace {
+template <class Tap>
+void im2col(const Conv1dDesc& d, int64_t T, const float* x, Tap&& tap) {
+  const int64_t half = (d.Kw - 1) / 2, rows = d.B * T;
+  detail::parallel_for(rows, detail::worth_threads(rows * d.Kw * d.Cin), [&](int64_t r) {
+    const int64_t b = r / T, t = r % T;
+    for (int64_t j = 0; j < d.Kw; ++j) {
+      const int64_t s = t + (j - half) * d.dil;
+      tap(r, j, s < 0 || s >= T ? nullptr : x + (b * T + s) * d.Cin);
+    }
+  });
+}
+}  // namespace
+
 void Conv1d::run(const float* x, float* y, int64_t T, float* scratch, const float* R) const {
   const Conv1dDesc& d = impl_->d;
   if (T < 1 || T > d.max_T)
     throw Error("conv1d: T=" + std::to_string(T) + " outside 1.." + std::to_string(d.max_T));
   if (d.Kw == 1) return impl_->mm->run(x, y, d.B * T, R);
-  const int64_t KC = d.Kw * d.Cin, half = (d.Kw - 1) / 2, rows = d.B * T;
+  const int64_t KC = d.Kw * d.Cin, rows = d.B * T;
+  const size_t cin = size_t(d.Cin);
   int64_t ld = 0;
   if (uint16_t* xb = impl_->mm->bf16_input(&ld)) {
-    detail::parallel_for(rows, detail::worth_threads(rows * KC), [&](int64_t r) {
-      const int64_t b = r / T, t = r % T;
-      uint16_t* row = xb + r * ld;
-      for (int64_t j = 0; j < d.Kw; ++j) {
-        const int64_t s = t + (j - half) * d.dil;
-        uint16_t* dst = row + j * d.Cin;
-        if (s < 0 || s >= T)
-          std::memset(dst, 0, sizeof(uint16_t) * size_t(d.Cin));
-        else
-          detail::to_bf16_rows_avx512(x + (b * T + s) * d.Cin, d.Cin, dst, d.Cin, 0, 1, d.Cin);
-      }
-      std::memset(row + KC, 0, sizeof(uint16_t) * size_t(ld - KC));  // K's padding
+    im2col(d, T, x, [&](int64_t r, int64_t j, const float* src) {
+      uint16_t* dst = xb + r * ld + j * d.Cin;
+      if (src)
+        detail::to_bf16_rows_avx512(src, d.Cin, dst, d.Cin, 0, 1, d.Cin);
+      else
+        std::memset(dst, 0, sizeof(uint16_t) * cin);
+      if (j == d.Kw - 1)  // K's padding
+        std::memset(xb + r * ld + KC, 0, sizeof(uint16_t) * size_t(ld - KC));
     });
     return impl_->mm->run_bf16_input(y, rows, R);
   }
   if (!scratch) throw Error("conv1d: scratch buffer missing");
-  detail::parallel_for(rows, detail::worth_threads(rows * KC), [&](int64_t r) {
-    const int64_t b = r / T, t = r % T;
-    for (int64_t j = 0; j < d.Kw; ++j) {
-      const int64_t s = t + (j - half) * d.dil;
-      float* dst = scratch + r * KC + j * d.Cin;
-      if (s < 0 || s >= T)
-        std::memset(dst, 0, sizeof(float) * size_t(d.Cin));
-      else
-        std::memcpy(dst, x + (b * T + s) * d.Cin, sizeof(float) * size_t(d.Cin));
-    }
+  im2col(d, T, x, [&](int64_t r, int64_t j, const float* src) {
+    float* dst = scratch + r * KC + j * d.Cin;
+    if (src)
+      std::memcpy(dst, src, sizeof(float) * cin);
+    else
+      std::memset(dst, 0, sizeof(float) * cin);
   });
   impl_->mm->run(scratch, y, rows, R);
 }

@@ -24,8 +24,7 @@ void epilogue(const GemmArgs& g, const float* buf, int64_t m, int64_t rows, int6
     float* y = g.Y + (m + r) * g.ldy + n0;
     const float* res = g.R ? g.R + (m + r) * g.ldr + n0 : nullptr;
     for (int64_t c = 0; c < ncols; c += 16) {
-      const int64_t n = ncols - c < 16 ? ncols - c : 16;
-      const __mmask16 mask = static_cast<__mmask16>((1u << n) - 1u);
+      const __mmask16 mask = first_lanes(ncols - c);
       V v = V(_mm512_load_ps(buf + r * 32 + c)) + V::load_unaligned(g.bias + n0 + c);
       v = act_vec<A>(v, g.act);
       if (res) v += V(_mm512_maskz_loadu_ps(mask, res + c));

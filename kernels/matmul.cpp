@@ -51,6 +51,7 @@ struct Matmul::Impl {
   Aligned<uint16_t> Wb, Xb;  // bf16 panels and the activations converted per run
   Aligned<float> Xr;         // bf16-rounded activations (emulated bf16)
   std::string name;
+  bool takes_bf16() const { return mode == Mode::bf16_hw || mode == Mode::bf16_amx; }
 };
 
 Matmul::Matmul(const MatmulDesc& desc, const float* W, const float* bias)
@@ -73,7 +74,7 @@ Matmul::Matmul(const MatmulDesc& desc, const float* W, const float* bias)
     I.mode = !(cpu_has_bf16() && isa() == Isa::avx512) ? Mode::bf16_emulated
              : amx_enabled()                           ? Mode::bf16_amx
                                                        : Mode::bf16_hw;
-  if (I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx) {
+  if (I.takes_bf16()) {
     const bool amx = I.mode == Mode::bf16_amx;
     const int64_t kq = amx ? 32 : 2;  // Kp: whole A tiles (32 k) for AMX, pairs otherwise
     I.Kp = (d.K + kq - 1) / kq * kq;
@@ -107,7 +108,7 @@ size_t Matmul::scratch_bytes() const {
 }
 
 uint16_t* Matmul::bf16_input(int64_t* ld) const {
-  const bool bf16 = impl_->mode == Mode::bf16_hw || impl_->mode == Mode::bf16_amx;
+  const bool bf16 = impl_->takes_bf16();
   if (ld) *ld = bf16 ? impl_->Kp : 0;
   return bf16 ? impl_->Xb.data() : nullptr;
 }
@@ -146,7 +147,7 @@ void Matmul::run_impl(const float* X, float* Y, int64_t M, const float* R) const
   auto gemm = isa() == Isa::avx512 ? gemm_f32_avx512
               : isa() == Isa::avx2 ? gemm_f32_avx2
                                    : gemm_f32_scalar;
-  if (I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx) {
+  if (I.takes_bf16()) {
     gemm = I.mode == Mode::bf16_amx ? gemm_bf16_amx : gemm_bf16_avx512;
     g.Xb = I.Xb.data();
     g.Wp = I.Wb.data();
@@ -163,7 +164,7 @@ void Matmul::run_impl(const float* X, float* Y, int64_t M, const float* R) const
   const bool par = tasks > 1 && M * d.N * d.K >= (int64_t(1) << 18);
   parallel_team(par, [&](int, int) {
     // bf16 activations: X -> Xb (or rounded f32 copy when the CPU lacks AVX512-BF16)
-    if ((I.mode == Mode::bf16_hw || I.mode == Mode::bf16_amx) && X)
+    if (I.takes_bf16() && X)
       team_for(M,
                [&](int64_t r) { to_bf16_rows_avx512(X, d.ldx, I.Xb.data(), I.Kp, r, r + 1, d.K); });
     else if (I.mode == Mode::bf16_emulated)
