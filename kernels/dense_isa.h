@@ -24,7 +24,9 @@ struct GemmArgs {
 constexpr int64_t kPanel = 64;  // columns per packed weight panel
 
 // Microkernels are named as XNNPACK names them, type_op_tile_isa: f32_gemm_6x4v_avx512 is
-// the f32 product on tiles of 6 rows x 4 vectors (of 16 lanes) with AVX-512.
+// the f32 product on tiles of 6 rows x 4 vectors (of 16 lanes) with AVX-512. Kernels without
+// a register tile are type_op_isa (f32_layernorm_avx512; the sequence kernels' baseline path is
+// sse2, f32_scan_sse2).
 using GemmFn = void (*)(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
 using AttnFn = void (*)(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
                         const int32_t* kv_valid);
@@ -52,19 +54,20 @@ void bf16_attention_amx(const AttnDesc& d, const float* q, const float* k, const
                         const int32_t* kv_valid);
 
 #define TMO_DENSE_DECL(S)                                                                          \
-  void layernorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,   \
-                     int64_t C, const float* gamma, const float* beta, float eps);                 \
-  void adaln_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,       \
-                 int64_t C, int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps,      \
-                 bool act_silu);                                                                   \
-  void groupnorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,   \
-                     int64_t C, int64_t groups, const float* gamma, const float* beta, float eps); \
-  void act_row_##S(float* x, int64_t n, Act act);                                                  \
-  void mul_act_row_##S(const float* x, const float* g, float* y, int64_t n, Act act);              \
-  void axpby_row_##S(float alpha, const float* a, float beta, const float* b, float* y,            \
-                     int64_t n);                                                                   \
-  void add_row_row_##S(const float* x, const float* v, float* y, int64_t n);                       \
-  void softmax_row_##S(float* x, int64_t n);
+  void f32_layernorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0,           \
+                         int64_t r1, int64_t C, const float* gamma, const float* beta, float eps); \
+  void f32_adaln_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,   \
+                     int64_t C, int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps,  \
+                     bool act_silu);                                                               \
+  void f32_groupnorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0,           \
+                         int64_t r1, int64_t C, int64_t groups, const float* gamma,                \
+                         const float* beta, float eps);                                            \
+  void f32_act_row_##S(float* x, int64_t n, Act act);                                              \
+  void f32_mul_act_row_##S(const float* x, const float* g, float* y, int64_t n, Act act);          \
+  void f32_axpby_row_##S(float alpha, const float* a, float beta, const float* b, float* y,        \
+                         int64_t n);                                                               \
+  void f32_add_row_row_##S(const float* x, const float* v, float* y, int64_t n);                   \
+  void f32_softmax_row_##S(float* x, int64_t n);
 TMO_DENSE_DECL(scalar)
 TMO_DENSE_DECL(avx512)
 TMO_DENSE_DECL(avx2)

@@ -4,19 +4,19 @@
 namespace tmo::k::detail {
 
 namespace {
-#define TMO_FILL_COMMON(t, S, SEQ)    \
-  t.layernorm = layernorm_##S;        \
-  t.adaln = adaln_##S;                \
-  t.groupnorm = groupnorm_##S;        \
-  t.act_row = act_row_##S;            \
-  t.mul_act_row = mul_act_row_##S;    \
-  t.axpby_row = axpby_row_##S;        \
-  t.add_row_row = add_row_row_##S;    \
-  t.softmax_row = softmax_row_##S;    \
-  t.split_sum = seq::split_sum_##SEQ; \
-  t.dwconv = seq::dwconv_##SEQ;       \
-  t.wkv6 = seq::wkv6_##SEQ;           \
-  t.scan = seq::scan_##SEQ;
+#define TMO_FILL_COMMON(t, S, SEQ)        \
+  t.layernorm = f32_layernorm_##S;        \
+  t.adaln = f32_adaln_##S;                \
+  t.groupnorm = f32_groupnorm_##S;        \
+  t.act_row = f32_act_row_##S;            \
+  t.mul_act_row = f32_mul_act_row_##S;    \
+  t.axpby_row = f32_axpby_row_##S;        \
+  t.add_row_row = f32_add_row_row_##S;    \
+  t.softmax_row = f32_softmax_row_##S;    \
+  t.split_sum = seq::f32_split_sum_##SEQ; \
+  t.dwconv = seq::f32_dwconv_##SEQ;       \
+  t.wkv6 = seq::f32_wkv6_##SEQ;           \
+  t.scan = seq::f32_scan_##SEQ;
 
 #define TMO_KERNEL(f) \
   { f, #f }

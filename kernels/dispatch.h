@@ -28,20 +28,20 @@ struct KernelTable {
   // Attention; bf16_attention_amx is set like bf16_gemm_amx.
   AttnKernel f32_attention, bf16_attention_amx;
   // Norms over rows [r0, r1).
-  decltype(&layernorm_scalar) layernorm = nullptr;
-  decltype(&adaln_scalar) adaln = nullptr;
-  decltype(&groupnorm_scalar) groupnorm = nullptr;
+  decltype(&f32_layernorm_scalar) layernorm = nullptr;
+  decltype(&f32_adaln_scalar) adaln = nullptr;
+  decltype(&f32_groupnorm_scalar) groupnorm = nullptr;
   // Element-wise, one row.
-  decltype(&act_row_scalar) act_row = nullptr;
-  decltype(&mul_act_row_scalar) mul_act_row = nullptr;
-  decltype(&axpby_row_scalar) axpby_row = nullptr;
-  decltype(&add_row_row_scalar) add_row_row = nullptr;
-  decltype(&softmax_row_scalar) softmax_row = nullptr;
+  decltype(&f32_act_row_scalar) act_row = nullptr;
+  decltype(&f32_mul_act_row_scalar) mul_act_row = nullptr;
+  decltype(&f32_axpby_row_scalar) axpby_row = nullptr;
+  decltype(&f32_add_row_row_scalar) add_row_row = nullptr;
+  decltype(&f32_softmax_row_scalar) softmax_row = nullptr;
   // Sequence kernels (seq_impl.h); the scalar path's are the SSE2 baseline's.
-  decltype(&seq::split_sum_sse2) split_sum = nullptr;
-  decltype(&seq::dwconv_sse2) dwconv = nullptr;
-  decltype(&seq::wkv6_sse2) wkv6 = nullptr;
-  decltype(&seq::scan_sse2) scan = nullptr;
+  decltype(&seq::f32_split_sum_sse2) split_sum = nullptr;
+  decltype(&seq::f32_dwconv_sse2) dwconv = nullptr;
+  decltype(&seq::f32_wkv6_sse2) wkv6 = nullptr;
+  decltype(&seq::f32_scan_sse2) scan = nullptr;
 };
 
 // The table of one path (only paths up to best_isa() may be run), and that of isa().

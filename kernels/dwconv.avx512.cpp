@@ -1,5 +1,5 @@
 #include "kernels/dwconv_impl.h"
 
 namespace tmo::k::seq {
-void dwconv_avx512(const DwconvArgs& a) { dwconv_impl<xsimd::avx512f>(a); }
+void f32_dwconv_avx512(const DwconvArgs& a) { dwconv_impl<xsimd::avx512f>(a); }
 }  // namespace tmo::k::seq

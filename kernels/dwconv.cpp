@@ -8,7 +8,7 @@
 namespace tmo::k {
 
 namespace seq {
-void dwconv_sse2(const DwconvArgs& a) { dwconv_impl<xsimd::sse2>(a); }
+void f32_dwconv_sse2(const DwconvArgs& a) { dwconv_impl<xsimd::sse2>(a); }
 }  // namespace seq
 
 void dwconv_causal(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, int64_t N,

@@ -11,20 +11,20 @@ namespace tmo::k {
 using namespace detail;
 
 namespace detail {
-void act_row_scalar(float* x, int64_t n, Act act) {
+void f32_act_row_scalar(float* x, int64_t n, Act act) {
   for (int64_t i = 0; i < n; ++i) x[i] = act_scalar(x[i], act);
 }
-void mul_act_row_scalar(const float* x, const float* g, float* y, int64_t n, Act act) {
+void f32_mul_act_row_scalar(const float* x, const float* g, float* y, int64_t n, Act act) {
   for (int64_t i = 0; i < n; ++i) y[i] = x[i] * act_scalar(g[i], act);
 }
-void axpby_row_scalar(float alpha, const float* a, float beta, const float* b, float* y,
-                      int64_t n) {
+void f32_axpby_row_scalar(float alpha, const float* a, float beta, const float* b, float* y,
+                          int64_t n) {
   for (int64_t i = 0; i < n; ++i) y[i] = alpha * a[i] + beta * b[i];
 }
-void add_row_row_scalar(const float* x, const float* v, float* y, int64_t n) {
+void f32_add_row_row_scalar(const float* x, const float* v, float* y, int64_t n) {
   for (int64_t i = 0; i < n; ++i) y[i] = x[i] + v[i];
 }
-void softmax_row_scalar(float* x, int64_t n) {
+void f32_softmax_row_scalar(float* x, int64_t n) {
   float mx = -INFINITY, s = 0.f;
   for (int64_t i = 0; i < n; ++i) mx = std::max(mx, x[i]);
   for (int64_t i = 0; i < n; ++i) s += (x[i] = std::exp(x[i] - mx));

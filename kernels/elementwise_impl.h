@@ -90,18 +90,18 @@ void softmax_row(float* x, int64_t n) {
 
 }  // namespace tmo::k::detail
 
-#define TMO_ELEMENTWISE_INSTANTIATE(S, ARCH)                                            \
-  namespace tmo::k::detail {                                                            \
-  void act_row_##S(float* x, int64_t n, Act act) { act_row<ARCH>(x, n, act); }          \
-  void mul_act_row_##S(const float* x, const float* g, float* y, int64_t n, Act act) {  \
-    mul_act_row<ARCH>(x, g, y, n, act);                                                 \
-  }                                                                                     \
-  void axpby_row_##S(float alpha, const float* a, float beta, const float* b, float* y, \
-                     int64_t n) {                                                       \
-    axpby_row<ARCH>(alpha, a, beta, b, y, n);                                           \
-  }                                                                                     \
-  void add_row_row_##S(const float* x, const float* v, float* y, int64_t n) {           \
-    add_row_row<ARCH>(x, v, y, n);                                                      \
-  }                                                                                     \
-  void softmax_row_##S(float* x, int64_t n) { softmax_row<ARCH>(x, n); }                \
+#define TMO_ELEMENTWISE_INSTANTIATE(S, ARCH)                                                \
+  namespace tmo::k::detail {                                                                \
+  void f32_act_row_##S(float* x, int64_t n, Act act) { act_row<ARCH>(x, n, act); }          \
+  void f32_mul_act_row_##S(const float* x, const float* g, float* y, int64_t n, Act act) {  \
+    mul_act_row<ARCH>(x, g, y, n, act);                                                     \
+  }                                                                                         \
+  void f32_axpby_row_##S(float alpha, const float* a, float beta, const float* b, float* y, \
+                         int64_t n) {                                                       \
+    axpby_row<ARCH>(alpha, a, beta, b, y, n);                                               \
+  }                                                                                         \
+  void f32_add_row_row_##S(const float* x, const float* v, float* y, int64_t n) {           \
+    add_row_row<ARCH>(x, v, y, n);                                                          \
+  }                                                                                         \
+  void f32_softmax_row_##S(float* x, int64_t n) { softmax_row<ARCH>(x, n); }                \
   }

@@ -21,8 +21,8 @@ void stats_scalar(const float* x, int64_t n, float eps, float& mean, float& rstd
 }  // namespace
 
 namespace detail {
-void layernorm_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,
-                      int64_t C, const float* gamma, const float* beta, float eps) {
+void f32_layernorm_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0,
+                          int64_t r1, int64_t C, const float* gamma, const float* beta, float eps) {
   for (int64_t r = r0; r < r1; ++r) {
     float mean, rstd;
     stats_scalar(x + r * ldx, C, eps, mean, rstd);
@@ -34,9 +34,9 @@ void layernorm_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_
     }
   }
 }
-void adaln_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,
-                  int64_t C, int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps,
-                  bool act_silu) {
+void f32_adaln_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,
+                      int64_t C, int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps,
+                      bool act_silu) {
   for (int64_t r = r0; r < r1; ++r) {
     const float* scale = ss + (r / rows_per_item) * ld_ss;
     float mean, rstd;
@@ -47,8 +47,9 @@ void adaln_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0
     }
   }
 }
-void groupnorm_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,
-                      int64_t C, int64_t groups, const float* gamma, const float* beta, float eps) {
+void f32_groupnorm_scalar(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0,
+                          int64_t r1, int64_t C, int64_t groups, const float* gamma,
+                          const float* beta, float eps) {
   const int64_t gs = C / groups;
   for (int64_t r = r0; r < r1; ++r)
     for (int64_t g = 0; g < groups; ++g) {

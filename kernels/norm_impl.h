@@ -116,20 +116,21 @@ void groupnorm_rows(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t 
 
 }  // namespace tmo::k::detail
 
-#define TMO_NORM_INSTANTIATE(S, ARCH)                                                            \
-  namespace tmo::k::detail {                                                                     \
-  void layernorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1, \
-                     int64_t C, const float* gamma, const float* beta, float eps) {              \
-    layernorm_rows<ARCH>(x, ldx, y, ldy, r0, r1, C, gamma, beta, eps);                           \
-  }                                                                                              \
-  void adaln_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,     \
-                 int64_t C, int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps,    \
-                 bool act_silu) {                                                                \
-    adaln_rows<ARCH>(x, ldx, y, ldy, r0, r1, C, rows_per_item, ss, ld_ss, eps, act_silu);        \
-  }                                                                                              \
-  void groupnorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1, \
-                     int64_t C, int64_t groups, const float* gamma, const float* beta,           \
-                     float eps) {                                                                \
-    groupnorm_rows<ARCH>(x, ldx, y, ldy, r0, r1, C, groups, gamma, beta, eps);                   \
-  }                                                                                              \
+#define TMO_NORM_INSTANTIATE(S, ARCH)                                                             \
+  namespace tmo::k::detail {                                                                      \
+  void f32_layernorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0,          \
+                         int64_t r1, int64_t C, const float* gamma, const float* beta,            \
+                         float eps) {                                                             \
+    layernorm_rows<ARCH>(x, ldx, y, ldy, r0, r1, C, gamma, beta, eps);                            \
+  }                                                                                               \
+  void f32_adaln_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0, int64_t r1,  \
+                     int64_t C, int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps, \
+                     bool act_silu) {                                                             \
+    adaln_rows<ARCH>(x, ldx, y, ldy, r0, r1, C, rows_per_item, ss, ld_ss, eps, act_silu);         \
+  }                                                                                               \
+  void f32_groupnorm_##S(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t r0,          \
+                         int64_t r1, int64_t C, int64_t groups, const float* gamma,               \
+                         const float* beta, float eps) {                                          \
+    groupnorm_rows<ARCH>(x, ldx, y, ldy, r0, r1, C, groups, gamma, beta, eps);                    \
+  }                                                                                               \
   }

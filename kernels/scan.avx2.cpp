@@ -1,5 +1,5 @@
 #include "kernels/scan_impl.h"
 
 namespace tmo::k::seq {
-void scan_avx2(const ScanArgs& a) { scan_impl<xsimd::fma3<xsimd::avx2>>(a); }
+void f32_scan_avx2(const ScanArgs& a) { scan_impl<xsimd::fma3<xsimd::avx2>>(a); }
 }  // namespace tmo::k::seq

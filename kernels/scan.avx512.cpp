@@ -1,5 +1,5 @@
 #include "kernels/scan_impl.h"
 
 namespace tmo::k::seq {
-void scan_avx512(const ScanArgs& a) { scan_impl<xsimd::avx512f>(a); }
+void f32_scan_avx512(const ScanArgs& a) { scan_impl<xsimd::avx512f>(a); }
 }  // namespace tmo::k::seq

@@ -8,7 +8,7 @@
 namespace tmo::k {
 
 namespace seq {
-void scan_sse2(const ScanArgs& a) { scan_impl<xsimd::sse2>(a); }
+void f32_scan_sse2(const ScanArgs& a) { scan_impl<xsimd::sse2>(a); }
 }  // namespace seq
 
 void selective_scan(const ScanDesc& d, const float* u, const float* delta, const float* dt_bias,

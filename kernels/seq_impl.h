@@ -38,11 +38,11 @@ struct ScanArgs {
   float* y;
 };
 
-#define TMO_SEQ_DECLARE(isa)                   \
-  void split_sum_##isa(const SplitSumArgs& a); \
-  void dwconv_##isa(const DwconvArgs& a);      \
-  void wkv6_##isa(const Wkv6Args& a);          \
-  void scan_##isa(const ScanArgs& a);
+#define TMO_SEQ_DECLARE(isa)                       \
+  void f32_split_sum_##isa(const SplitSumArgs& a); \
+  void f32_dwconv_##isa(const DwconvArgs& a);      \
+  void f32_wkv6_##isa(const Wkv6Args& a);          \
+  void f32_scan_##isa(const ScanArgs& a);
 TMO_SEQ_DECLARE(sse2)
 TMO_SEQ_DECLARE(avx2)
 TMO_SEQ_DECLARE(avx512)

@@ -1,5 +1,5 @@
 #include "kernels/seq_layout_impl.h"
 
 namespace tmo::k::seq {
-void split_sum_avx512(const SplitSumArgs& a) { split_sum_impl<xsimd::avx512f>(a); }
+void f32_split_sum_avx512(const SplitSumArgs& a) { split_sum_impl<xsimd::avx512f>(a); }
 }  // namespace tmo::k::seq

@@ -21,7 +21,7 @@ void check_dims(const char* op, int64_t B, int64_t T, int64_t C) {
 }  // namespace
 
 namespace seq {
-void split_sum_sse2(const SplitSumArgs& a) { split_sum_impl<xsimd::sse2>(a); }
+void f32_split_sum_sse2(const SplitSumArgs& a) { split_sum_impl<xsimd::sse2>(a); }
 }  // namespace seq
 
 // X[b, 2j] = [a[b,j] | b[b,j]],  X[b, 2j+1] = [b[b,j] | a[b,j]]

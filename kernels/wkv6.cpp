@@ -8,7 +8,7 @@
 namespace tmo::k {
 
 namespace seq {
-void wkv6_sse2(const Wkv6Args& a) { wkv6_impl<xsimd::sse2>(a); }
+void f32_wkv6_sse2(const Wkv6Args& a) { wkv6_impl<xsimd::sse2>(a); }
 }  // namespace seq
 
 void wkv6(const float* r, int64_t ldr, const float* k, int64_t ldk, const float* v, int64_t ldv,
