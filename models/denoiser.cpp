@@ -14,45 +14,25 @@ constexpr float kAdaEps = 1e-6f;
 
 struct Ctx {
   g::Graph& G;
-  const ModelFile& m;
   const ModelConfig& c;
   int64_t B;
   g::Dim T;  // the frame count, symbolic: the graph runs at any T' <= the compiled maximum
   std::vector<AdaProjection>& ada;  // Linear(SiLU(emb)) of every AdaLN, made by the embedding
-  const float* w(const std::string& name) const { return m.f32("decoder.net." + name); }
-  // Weights derived from stored ones, made once per model (ModelFile::derived) so that every
-  // program and context on the model shares them and their packed panels.
-  // W^T of the (K, N) row-major weight `name` at element offset off, as the (N, K) matrix a
-  // linear node takes.
-  const float* transposed(const std::string& name, int64_t off, int64_t K, int64_t N) const {
-    const float* src = w(name) + off;
-    return m.derived("decoder.net." + name + "+" + std::to_string(off) + ".T", K * N,
-                     [&](float* t) {
-                       for (int64_t k = 0; k < K; ++k)
-                         for (int64_t n = 0; n < N; ++n) t[n * K + k] = src[k * N + n];
-                     });
-  }
-  // Columns [c0, c0 + n) of the (R, ld) weight `name`, contiguous.
-  const float* col_slice(const std::string& name, int64_t R, int64_t ld, int64_t c0,
-                         int64_t n) const {
-    const float* src = w(name);
-    return m.derived(
-        "decoder.net." + name + "[:, " + std::to_string(c0) + ":+" + std::to_string(n) + "]", R * n,
-        [&](float* d) {
-          for (int64_t r = 0; r < R; ++r)
-            std::memcpy(d + r * n, src + r * ld + c0, sizeof(float) * size_t(n));
-        });
-  }
   // [scale | shift] of an AdaLN, (B, 2 * width): an input the embedding program fills.
-  g::TId ada_ss(const std::string& p, int64_t width) const {
+  // `name` names the graph input ("blocks.0.sa_block.norm.").
+  g::TId ada_ss(const AdaLNW& w, const std::string& name, int64_t width) const {
     AdaProjection a;
-    a.name = p + "ss";
-    a.W = w(p + "emb_layers.1.weight");
-    a.bias = w(p + "emb_layers.1.bias");
+    a.name = name + "ss";
+    a.W = w.W;
+    a.bias = w.b;
     a.n = 2 * width;
     a.in = G.input(a.name, B, a.n);
     ada.push_back(a);
     return a.in;
+  }
+  g::TId linear(g::TId x, const LinearW& w, int64_t out, k::Act act, g::TId residual,
+                const std::string& name) const {
+    return G.linear(x, w.W, out, w.b, act, residual, name);
   }
 };
 
@@ -63,7 +43,8 @@ struct Ctx {
 // convolution would carry into the last valid frame. With it, every pair of a mixed-length
 // batch sees true zero padding, as when run alone; with all frames valid (inference) it is a
 // no-op, so the official numbers are unchanged.
-g::TId lpa_local(Ctx& x, const std::string& p, int block, g::TId a, g::TId ss1, g::TId ss2) {
+g::TId lpa_local(Ctx& x, const LpaW& w, const std::string& p, int block, g::TId a, g::TId ss1,
+                 g::TId ss2) {
   const int64_t C = x.c.latent_dim;
   g::TId u = x.G.zero_padded(a, x.B, x.T, g::IntSlot::valid, p + "zero_padded");
   g::TId h = u;
@@ -71,22 +52,19 @@ g::TId lpa_local(Ctx& x, const std::string& p, int block, g::TId a, g::TId ss1, 
     h = x.G.adaln(u, ss1, x.T, kAdaEps, true, p + "norm1");
     h = x.G.zero_padded(h, x.B, x.T, g::IntSlot::valid, p + "norm1.zero_padded");
   }
-  h = x.G.conv1d(h, x.B, x.T, x.w(p + "conv1.weight"), C, 3, 1, x.w(p + "conv1.bias"), k::Act::none,
-                 -1, p + "conv1");
+  h = x.G.conv1d(h, x.B, x.T, w.conv1.w, C, 3, 1, w.conv1.b, k::Act::none, -1, p + "conv1");
   h = x.G.adaln(h, ss2, x.T, kAdaEps, true, p + "norm2");
-  return x.G.conv1d(h, x.B, x.T, x.w(p + "conv2.weight"), C, 1, 1, x.w(p + "conv2.bias"),
-                    k::Act::none, u, p + "conv2");
+  return x.G.conv1d(h, x.B, x.T, w.conv2.w, C, 1, 1, w.conv2.b, k::Act::none, u, p + "conv2");
 }
 
 // Transformer mixer: h1 = X + MHA(AdaLN(X)), add_zero_attn, key padding over 2*valid rows.
-g::TId mix_transformer(Ctx& x, const std::string& p, g::TId X) {
+g::TId mix_transformer(Ctx& x, const TransformerMixW& w, const std::string& p, g::TId X) {
   const int64_t D = 2 * x.c.latent_dim;
   const g::Dim N = 2 * x.T, R = x.B * N;
-  g::TId n1 =
-      x.G.adaln(X, x.ada_ss(p + "sa_block.norm.", D), N, kAdaEps, false, p + "sa_block.norm");
+  g::TId n1 = x.G.adaln(X, x.ada_ss(w.norm, p + "sa_block.norm.", D), N, kAdaEps, false,
+                        p + "sa_block.norm");
   std::string a = p + "sa_block.attention.";
-  g::TId qkv = x.G.linear(n1, x.w(a + "in_proj_weight"), 3 * D, x.w(a + "in_proj_bias"),
-                          k::Act::none, -1, a + "qkv");
+  g::TId qkv = x.linear(n1, w.attention.in_proj, 3 * D, k::Act::none, -1, a + "qkv");
   k::AttnDesc d;
   d.B = x.B;  // Nq = Nk = N, from the rows of q and k
   d.H = x.c.num_heads;
@@ -95,126 +73,95 @@ g::TId mix_transformer(Ctx& x, const std::string& p, g::TId X) {
   g::TId att =
       x.G.attention(x.G.view(qkv, 0, R, 0, D), x.G.view(qkv, 0, R, D, D),
                     x.G.view(qkv, 0, R, 2 * D, D), d, g::IntSlot::valid_rows2, a + "attention");
-  return x.G.linear(att, x.w(a + "out_proj.weight"), D, x.w(a + "out_proj.bias"), k::Act::none, X,
-                    a + "out_proj");
+  return x.linear(att, w.attention.out_proj, D, k::Act::none, X, a + "out_proj");
 }
 
 // RWKV-6 time mix (mixers.md): h1 = X + att(AdaLN_att(X)).
-g::TId mix_rwkv(Ctx& x, const std::string& p, g::TId X) {
+g::TId mix_rwkv(Ctx& x, const RwkvTimeMixW& w, const std::string& p, g::TId X) {
   g::Graph& G = x.G;
-  const int64_t D = 2 * x.c.latent_dim, hs = 64;
+  const int64_t D = 2 * x.c.latent_dim, hs = 64, L = x.c.rwkv_mix_lora, Ld = x.c.rwkv_decay_lora;
   const g::Dim N = 2 * x.T;
   const std::string a = p + "att.";
-  g::TId h = G.adaln(X, x.ada_ss(p + "att_norm.", D), N, kAdaEps, false, p + "att_norm");
+  g::TId h = G.adaln(X, x.ada_ss(w.norm, p + "att_norm.", D), N, kAdaEps, false, p + "att_norm");
   // xx = shift(x) - x; xxx = x + xx * maa_x; m = tanh(xxx @ maa_w1)  (5 x 32)
   g::TId sx = G.token_shift(h, x.B, N, hs, x.c.shift, a + "shift");
   g::TId xx = G.add(sx, h, 1, -1, a + "xx");
-  g::TId xxx = G.mul_col(h, xx, x.w(a + "time_maa_x"), a + "xxx");
-  const int64_t L = x.m.shape("decoder.net." + a + "time_maa_w1")[1] / 5;  // 32
-  g::TId mm = G.linear(xxx, x.transposed(a + "time_maa_w1", 0, D, 5 * L), 5 * L, nullptr,
-                       k::Act::tanh, -1, a + "maa_w1");
+  g::TId xxx = G.mul_col(h, xx, w.maa_x, a + "xxx");
+  g::TId mm = x.linear(xxx, w.maa_w1, 5 * L, k::Act::tanh, -1, a + "maa_w1");
   // x_i = x + xx * (maa_i + m_i @ maa_w2[i]),  i = w, k, v, r, g
   const char* names[5] = {"w", "k", "v", "r", "g"};
   g::TId xi[5];
   for (int i = 0; i < 5; ++i) {
     std::string nm = a + "maa_" + names[i];
-    g::TId mi =
-        G.linear(G.view(mm, 0, x.B * N, i * L, L), x.transposed(a + "time_maa_w2", i * L * D, L, D),
-                 D, x.w(a + "time_maa_" + names[i]), k::Act::none, -1, nm);
+    g::TId mi = x.linear(G.view(mm, 0, x.B * N, i * L, L), w.maa_w2[i], D, k::Act::none, -1, nm);
     xi[i] = G.add(h, G.mul_act(xx, mi, k::Act::none, nm + ".xx"), 1, 1, nm + ".x");
   }
-  g::TId r = G.linear(xi[3], x.w(a + "receptance.weight"), D, nullptr, k::Act::none, -1, a + "r");
-  g::TId kk = G.linear(xi[1], x.w(a + "key.weight"), D, nullptr, k::Act::none, -1, a + "k");
-  g::TId v = G.linear(xi[2], x.w(a + "value.weight"), D, nullptr, k::Act::none, -1, a + "v");
-  g::TId gt = G.linear(xi[4], x.w(a + "gate.weight"), D, nullptr, k::Act::silu, -1, a + "g");
+  g::TId r = x.linear(xi[3], w.receptance, D, k::Act::none, -1, a + "r");
+  g::TId kk = x.linear(xi[1], w.key, D, k::Act::none, -1, a + "k");
+  g::TId v = x.linear(xi[2], w.value, D, k::Act::none, -1, a + "v");
+  g::TId gt = x.linear(xi[4], w.gate, D, k::Act::silu, -1, a + "g");
   // w = time_decay + tanh(xw @ decay_w1) @ decay_w2
-  const int64_t Ld = x.m.shape("decoder.net." + a + "time_decay_w1")[1];
-  g::TId wd = G.linear(xi[0], x.transposed(a + "time_decay_w1", 0, D, Ld), Ld, nullptr,
-                       k::Act::tanh, -1, a + "decay_w1");
-  wd = G.linear(wd, x.transposed(a + "time_decay_w2", 0, Ld, D), D, x.w(a + "time_decay"),
-                k::Act::none, -1, a + "decay_w2");
-  g::TId y = G.wkv6(r, kk, v, wd, x.w(a + "time_faaaa"), x.B, N, hs, x.c.direction == Direction::bi,
-                    a + "wkv");
-  y = G.groupnorm(y, D / hs, x.w(a + "ln_x.weight"), x.w(a + "ln_x.bias"), 1e-5f, a + "ln_x");
+  g::TId wd = x.linear(xi[0], w.decay_w1, Ld, k::Act::tanh, -1, a + "decay_w1");
+  wd = x.linear(wd, w.decay_w2, D, k::Act::none, -1, a + "decay_w2");
+  g::TId y = G.wkv6(r, kk, v, wd, w.faaaa, x.B, N, hs, x.c.direction == Direction::bi, a + "wkv");
+  y = G.groupnorm(y, D / hs, w.ln_x.w, w.ln_x.b, 1e-5f, a + "ln_x");
   y = G.mul_act(y, gt, k::Act::none, a + "gate_mul");
-  return G.linear(y, x.w(a + "output.weight"), D, nullptr, k::Act::none, X, a + "output");
+  return x.linear(y, w.output, D, k::Act::none, X, a + "output");
 }
 
 // RWKV channel mix: out = Y + ffn(AdaLN_ffn(Y)).
-g::TId ffn_rwkv(Ctx& x, const std::string& p, g::TId Y) {
+g::TId ffn_rwkv(Ctx& x, const RwkvChannelMixW& w, const std::string& p, g::TId Y) {
   g::Graph& G = x.G;
   const int64_t D = 2 * x.c.latent_dim;
   const g::Dim N = 2 * x.T;
   const std::string f = p + "ffn.";
-  g::TId h = G.adaln(Y, x.ada_ss(p + "ffn_norm.", D), N, kAdaEps, false, p + "ffn_norm");
+  g::TId h = G.adaln(Y, x.ada_ss(w.norm, p + "ffn_norm.", D), N, kAdaEps, false, p + "ffn_norm");
   // xk = x * mix_k + xx * (1 - mix_k) = xx + (x - xx) * mix_k
   g::TId xx = G.token_shift(h, x.B, N, 64, x.c.shift, f + "shift");
   g::TId d = G.add(h, xx, 1, -1, f + "x_minus_xx");
-  g::TId xk = G.mul_col(xx, d, x.w(f + "spatial_mix_k"), f + "xk");
-  g::TId xr = G.mul_col(xx, d, x.w(f + "spatial_mix_r"), f + "xr");
-  g::TId kk =
-      G.linear(xk, x.w(f + "key.weight"), x.c.ff_size, nullptr, k::Act::relu_sq, -1, f + "key");
-  g::TId kv = G.linear(kk, x.w(f + "value.weight"), D, nullptr, k::Act::none, -1, f + "value");
-  g::TId r =
-      G.linear(xr, x.w(f + "receptance.weight"), D, nullptr, k::Act::none, -1, f + "receptance");
+  g::TId xk = G.mul_col(xx, d, w.mix_k, f + "xk");
+  g::TId xr = G.mul_col(xx, d, w.mix_r, f + "xr");
+  g::TId kk = x.linear(xk, w.key, x.c.ff_size, k::Act::relu_sq, -1, f + "key");
+  g::TId kv = x.linear(kk, w.value, D, k::Act::none, -1, f + "value");
+  g::TId r = x.linear(xr, w.receptance, D, k::Act::none, -1, f + "receptance");
   return G.add(Y, G.mul_act(kv, r, k::Act::sigmoid, f + "gate"), 1, 1, f + "residual");
 }
 
-// Mamba-1 mixer, bidirectional (or causal): h1 = X + out_proj((y_f + y_b) / 2).
-g::TId mix_mamba(Ctx& x, const std::string& p, g::TId X) {
+// Mamba-1 mixer, bidirectional (or causal): h1 = X + out_proj((y_f + y_b) / 2), the halving
+// folded into out_proj (models/weights.h).
+g::TId mix_mamba(Ctx& x, const MambaMixW& w, const std::string& p, g::TId X) {
   g::Graph& G = x.G;
-  const int64_t D = 2 * x.c.latent_dim;
+  const ModelConfig& c = x.c;
+  const int64_t D = c.width(), di = c.d_inner(), S = c.d_state, rank = c.dt_rank_or_default();
   const g::Dim N = 2 * x.T, R = x.B * N;
   const std::string q = p + "mixer.";
-  const auto& ip = x.m.shape("decoder.net." + q + "in_proj.weight");
-  const int64_t di = ip[0] / 2;
-  const int64_t S = x.m.shape("decoder.net." + q + "A_log")[1];
-  const int64_t rank = x.m.shape("decoder.net." + q + "dt_proj.weight")[1];
-  const int64_t Kw = x.m.shape("decoder.net." + q + "conv1d.weight")[2];
-  g::TId h = G.adaln(X, x.ada_ss(p + "mix_norm.", D), N, kAdaEps, false, p + "mix_norm");
-  g::TId uz =
-      G.linear(h, x.w(q + "in_proj.weight"), 2 * di, nullptr, k::Act::none, -1, q + "in_proj");
+  g::TId h = G.adaln(X, x.ada_ss(w.norm, p + "mix_norm.", D), N, kAdaEps, false, p + "mix_norm");
+  g::TId uz = x.linear(h, w.in_proj, 2 * di, k::Act::none, -1, q + "in_proj");
   g::TId u = G.view(uz, 0, R, 0, di), z = G.view(uz, 0, R, di, di);
-  const bool bi = x.c.direction == Direction::bi;
+  const bool bi = c.direction == Direction::bi;
   g::TId y = -1;
   for (int dir = 0; dir < (bi ? 2 : 1); ++dir) {
+    const MambaDirW& wd = w.dir[dir];
     const std::string sfx = dir ? "_b" : "";
     const bool rev = dir == 1;
-    g::TId uc = G.dwconv(u, x.B, N, x.w(q + "conv1d" + sfx + ".weight"), Kw,
-                         x.w(q + "conv1d" + sfx + ".bias"), true, rev, q + "conv1d" + sfx);
-    g::TId dbc = G.linear(uc, x.w(q + "x_proj" + sfx + ".weight"), rank + 2 * S, nullptr,
-                          k::Act::none, -1, q + "x_proj" + sfx);
-    g::TId delta = G.linear(G.view(dbc, 0, R, 0, rank), x.w(q + "dt_proj" + sfx + ".weight"), di,
-                            nullptr, k::Act::none, -1, q + "dt_proj" + sfx);
-    const std::string an = q + (dir ? "A_b_log" : "A_log");
-    const float* alog = x.w(an);
-    const float* A = x.m.derived("decoder.net." + an + ":-exp", di * S, [&](float* d) {
-      for (int64_t i = 0; i < di * S; ++i) d[i] = -std::exp(alog[i]);
-    });
+    g::TId uc = G.dwconv(u, x.B, N, wd.conv.w, c.d_conv, wd.conv.b, true, rev, q + "conv1d" + sfx);
+    g::TId dbc = x.linear(uc, wd.x_proj, rank + 2 * S, k::Act::none, -1, q + "x_proj" + sfx);
+    // dt_proj's bias is added inside the scan (softplus(delta + bias)), not by the product
+    g::TId delta = G.linear(G.view(dbc, 0, R, 0, rank), wd.dt_proj.W, di, nullptr, k::Act::none, -1,
+                            q + "dt_proj" + sfx);
     y = G.scan(uc, delta, G.view(dbc, 0, R, rank, S), G.view(dbc, 0, R, rank + S, S), z,
-               x.w(q + "dt_proj" + sfx + ".bias"), A, x.w(q + (dir ? "D_b" : "D")), x.B, N, rev, y,
-               q + "scan" + sfx);
+               wd.dt_proj.b, wd.A, wd.D, x.B, N, rev, y, q + "scan" + sfx);
   }
-  // (y_f + y_b) / 2 folded into the projection: 0.5 * W is exact in floating point.
-  const float* wo = x.w(q + "out_proj.weight");
-  const float* half = bi ? x.m.derived("decoder.net." + q + "out_proj.weight*0.5", D * di,
-                                       [&](float* d) {
-                                         for (int64_t i = 0; i < D * di; ++i) d[i] = 0.5f * wo[i];
-                                       })
-                         : wo;
-  return G.linear(y, half, D, nullptr, k::Act::none, X, q + "out_proj");
+  return x.linear(y, w.out_proj, D, k::Act::none, X, q + "out_proj");
 }
 
 // Transformer FFN: out = Y + linear2(gelu(linear1(AdaLN(Y)))).
-// `who` only names the nodes (InterGen runs the same weights once per person).
-g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, g::Dim rows_per_item, int64_t width,
-                       g::TId ss, const std::string& who = "") {
-  const std::string f = p + "ffn.", nm = p + who + "ffn.";
+// `nm` names the nodes (InterGen runs the same weights once per person).
+g::TId ffn_transformer(Ctx& x, const FfnW& w, const std::string& nm, g::TId Y, g::Dim rows_per_item,
+                       int64_t width, g::TId ss) {
   g::TId h = x.G.adaln(Y, ss, rows_per_item, kAdaEps, false, nm + "norm");
-  h = x.G.linear(h, x.w(f + "linear1.weight"), x.c.ff_size, x.w(f + "linear1.bias"), k::Act::gelu,
-                 -1, nm + "linear1");
-  return x.G.linear(h, x.w(f + "linear2.weight"), width, x.w(f + "linear2.bias"), k::Act::none, Y,
-                    nm + "linear2");
+  h = x.linear(h, w.linear1, x.c.ff_size, k::Act::gelu, -1, nm + "linear1");
+  return x.linear(h, w.linear2, width, k::Act::none, Y, nm + "linear2");
 }
 
 }  // namespace
@@ -224,40 +171,38 @@ g::TId ffn_transformer(Ctx& x, const std::string& p, g::TId Y, g::Dim rows_per_i
 //   LPA: g = split_sum(h1); l = local(a), local(b); f = linear(cat(g, l)); Y = interleave(f)
 //   out = Y + FFN(AdaLN(Y)); (a', b') = split_sum(out)
 void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b) {
-  const ModelFile& m = *model_;
-  const ModelConfig& c = m.config();
+  const ModelConfig& c = model_->config();
   const g::Dim T = g::Dim::T(), BT = B_ * T;
-  Ctx x{G, m, c, B_, T, ada_};
+  Ctx x{G, c, B_, T, ada_};
   const int64_t C = C_;
   for (int64_t i = 0; i < c.num_layers; ++i) {
+    const TimotionBlockW& w = model_->weights().denoiser.timotion[size_t(i)];
     const std::string p = "blocks." + std::to_string(i) + ".";
     g::TId X = G.interleave(a, b, B_, T, p + "interleave");
-    g::TId h1 = c.mixer == Mixer::rwkv    ? mix_rwkv(x, p, X)
-                : c.mixer == Mixer::mamba ? mix_mamba(x, p, X)
-                                          : mix_transformer(x, p, X);
+    g::TId h1 = c.mixer == Mixer::rwkv    ? mix_rwkv(x, w.rwkv_att, p, X)
+                : c.mixer == Mixer::mamba ? mix_mamba(x, w.mamba, p, X)
+                                          : mix_transformer(x, w.transformer, p, X);
     g::TId Y = h1;
     if (c.lpa) {
       g::TId gs = G.split_sum(h1, B_, T, p + "lpa.global");
       const std::string cp = p + "conv.blocks.0.";
-      g::TId ss1 = i > 0 ? x.ada_ss(cp + "norm1.", C) : -1;
-      g::TId ss2 = x.ada_ss(cp + "norm2.", C);
-      g::TId la = lpa_local(x, cp, int(i), a, ss1, ss2);
-      g::TId lb = lpa_local(x, cp, int(i), b, ss1, ss2);
-      // linear.weight (C, 2C) = [global | local]
-      const float* wg = x.col_slice(p + "linear.weight", C, 2 * C, 0, C);
-      const float* wloc = x.col_slice(p + "linear.weight", C, 2 * C, C, C);
+      g::TId ss1 = i > 0 ? x.ada_ss(w.lpa.norm1, cp + "norm1.", C) : -1;
+      g::TId ss2 = x.ada_ss(w.lpa.norm2, cp + "norm2.", C);
+      g::TId la = lpa_local(x, w.lpa, cp, int(i), a, ss1, ss2);
+      g::TId lb = lpa_local(x, w.lpa, cp, int(i), b, ss1, ss2);
       g::TId f[2];
       for (int s = 0; s < 2; ++s) {
         std::string nm = p + (s ? "lpa.f_b" : "lpa.f_a");
         g::TId gp = G.view(gs, s * BT, BT, 0, C);
-        f[s] = G.linear(gp, wg, C, x.w(p + "linear.bias"), k::Act::none, -1, nm + ".global");
-        f[s] = G.linear(s ? lb : la, wloc, C, nullptr, k::Act::none, f[s], nm + ".local");
+        f[s] = x.linear(gp, w.lpa.global, C, k::Act::none, -1, nm + ".global");
+        f[s] = x.linear(s ? lb : la, w.lpa.local, C, k::Act::none, f[s], nm + ".local");
       }
       Y = G.interleave(f[0], f[1], B_, T, p + "lpa.interleave");
     }
     g::TId out = c.mixer == Mixer::rwkv
-                     ? ffn_rwkv(x, p, Y)
-                     : ffn_transformer(x, p, Y, 2 * T, 2 * C, x.ada_ss(p + "ffn.norm.", 2 * C));
+                     ? ffn_rwkv(x, w.rwkv_ffn, p, Y)
+                     : ffn_transformer(x, w.ffn, p + "ffn.", Y, 2 * T, 2 * C,
+                                       x.ada_ss(w.ffn.norm, p + "ffn.norm.", 2 * C));
     g::TId ab = G.split_sum(out, B_, T, p + "split_sum");
     a = G.view(ab, 0, BT, 0, C);
     b = G.view(ab, BT, BT, 0, C);
@@ -268,10 +213,9 @@ void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b) {
 //   h1 = x + SA(AdaLN(x)); h2 = h1 + CA(AdaLN(h1), AdaLN_xf(y)); out = h2 + FFN(AdaLN(h2))
 //   a' = block(a, b), b' = block(b, a)
 void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b) {
-  const ModelFile& m = *model_;
-  const ModelConfig& c = m.config();
+  const ModelConfig& c = model_->config();
   const g::Dim T = g::Dim::T(), BT = B_ * T;
-  Ctx x{G, m, c, B_, T, ada_};
+  Ctx x{G, c, B_, T, ada_};
   const int64_t C = C_;
   k::AttnDesc d;
   d.B = B_;  // Nq = Nk = T, from the rows of q and k
@@ -279,43 +223,41 @@ void Denoiser::build_intergen(g::Graph& G, g::TId& a, g::TId& b) {
   d.dh = C / d.H;
   d.zero_attn = true;
   for (int64_t i = 0; i < c.num_layers; ++i) {
+    const IntergenBlockW& w = model_->weights().denoiser.intergen[size_t(i)];
     const std::string p = "blocks." + std::to_string(i) + ".";
     const std::string sa = p + "sa_block.", ca = p + "ca_block.";
-    g::TId ss_sa = x.ada_ss(sa + "norm.", C), ss_ca = x.ada_ss(ca + "norm.", C),
-           ss_xf = x.ada_ss(ca + "xf_norm.", C), ss_ff = x.ada_ss(p + "ffn.norm.", C);
-    // K, V of the cross-attention come from each person's own block input, normalized by
-    // xf_norm: computed once per person and read by the partner's block.
-    const float* ca_w = x.w(ca + "attention.in_proj_weight");
-    const float* ca_b = x.w(ca + "attention.in_proj_bias");
+    g::TId ss_sa = x.ada_ss(w.sa_norm, sa + "norm.", C),
+           ss_ca = x.ada_ss(w.ca_norm, ca + "norm.", C),
+           ss_xf = x.ada_ss(w.xf_norm, ca + "xf_norm.", C),
+           ss_ff = x.ada_ss(w.ffn.norm, p + "ffn.norm.", C);
+    // The cross-attention's in_proj (3C, C) = [q; k; v]: q from the block's own stream, K and
+    // V from the partner's block input, normalized by xf_norm — computed once per person and
+    // read by the partner's block.
+    const LinearW ca_q = w.ca.in_proj, ca_kv{w.ca.in_proj.W + C * C, w.ca.in_proj.b + C};
     g::TId kv[2];
     g::TId in[2] = {a, b};
     for (int s = 0; s < 2; ++s) {
       std::string nm = ca + (s ? "kv_b" : "kv_a");
       g::TId ny = G.adaln(in[s], ss_xf, T, kAdaEps, false, nm + ".xf_norm");
-      kv[s] = G.linear(ny, ca_w + C * C, 2 * C, ca_b + C, k::Act::none, -1, nm);
+      kv[s] = x.linear(ny, ca_kv, 2 * C, k::Act::none, -1, nm);
     }
     g::TId out[2];
     for (int s = 0; s < 2; ++s) {
       std::string who = s ? "b." : "a.";
       g::TId xs = in[s];
       g::TId n1 = G.adaln(xs, ss_sa, T, kAdaEps, false, sa + who + "norm");
-      g::TId qkv = G.linear(n1, x.w(sa + "attention.in_proj_weight"), 3 * C,
-                            x.w(sa + "attention.in_proj_bias"), k::Act::none, -1, sa + who + "qkv");
+      g::TId qkv = x.linear(n1, w.sa.in_proj, 3 * C, k::Act::none, -1, sa + who + "qkv");
       g::TId att =
           G.attention(G.view(qkv, 0, BT, 0, C), G.view(qkv, 0, BT, C, C),
                       G.view(qkv, 0, BT, 2 * C, C), d, g::IntSlot::valid, sa + who + "attention");
-      g::TId h1 =
-          G.linear(att, x.w(sa + "attention.out_proj.weight"), C,
-                   x.w(sa + "attention.out_proj.bias"), k::Act::none, xs, sa + who + "out_proj");
+      g::TId h1 = x.linear(att, w.sa.out_proj, C, k::Act::none, xs, sa + who + "out_proj");
       g::TId nq = G.adaln(h1, ss_ca, T, kAdaEps, false, ca + who + "norm");
-      g::TId q = G.linear(nq, ca_w, C, ca_b, k::Act::none, -1, ca + who + "q");
+      g::TId q = x.linear(nq, ca_q, C, k::Act::none, -1, ca + who + "q");
       g::TId o = kv[1 - s];
       g::TId att2 = G.attention(q, G.view(o, 0, BT, 0, C), G.view(o, 0, BT, C, C), d,
                                 g::IntSlot::valid, ca + who + "attention");
-      g::TId h2 =
-          G.linear(att2, x.w(ca + "attention.out_proj.weight"), C,
-                   x.w(ca + "attention.out_proj.bias"), k::Act::none, h1, ca + who + "out_proj");
-      out[s] = ffn_transformer(x, p, h2, T, C, ss_ff, who);
+      g::TId h2 = x.linear(att2, w.ca.out_proj, C, k::Act::none, h1, ca + who + "out_proj");
+      out[s] = ffn_transformer(x, w.ffn, p + who + "ffn.", h2, T, C, ss_ff);
     }
     a = out[0];
     b = out[1];
@@ -334,29 +276,27 @@ Denoiser::Denoiser(std::shared_ptr<const ModelFile> model, int64_t B, int64_t T,
   if (B < 1 || Kc_ < 1) throw Error("batch and embed_steps must be at least 1");
   const int64_t C = C_;
   const g::Dim BT = B_ * g::Dim::T();
-  auto w = [&](const std::string& n) { return m.f32("decoder.net." + n); };
+  const DenoiserW& w = m.weights().denoiser;
   auto G = std::make_shared<g::Graph>(T_max_);  // sizes follow T; compiled at the maximum
   x_ = G->input("x", BT, 2 * P_);
   // a = motion_embed(x[..., :262]) + pe[:T], b likewise (shared weights). pe[:T] tiled for
   // the B items depends on T: an input, filled by set_frames.
-  seq_pe_ = w("sequence_pos_encoder.pe");
+  seq_pe_ = w.seq_pe;
   pe_tiled_ = G->input("pe[:T]", BT, C);
   const g::TId pet = pe_tiled_;
-  g::TId a = G->linear(G->view(x_, 0, BT, 0, P_), w("motion_embed.weight"), C,
-                       w("motion_embed.bias"), k::Act::none, pet, "motion_embed.a");
-  g::TId b = G->linear(G->view(x_, 0, BT, P_, P_), w("motion_embed.weight"), C,
-                       w("motion_embed.bias"), k::Act::none, pet, "motion_embed.b");
+  g::TId a = G->linear(G->view(x_, 0, BT, 0, P_), w.motion_embed.W, C, w.motion_embed.b,
+                       k::Act::none, pet, "motion_embed.a");
+  g::TId b = G->linear(G->view(x_, 0, BT, P_, P_), w.motion_embed.W, C, w.motion_embed.b,
+                       k::Act::none, pet, "motion_embed.b");
   if (c.arch == Arch::intergen)
     build_intergen(*G, a, b);
   else
     build_timotion(*G, a, b);
-  out_a_ =
-      G->linear(a, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.a");
-  out_b_ =
-      G->linear(b, w("out.linear.weight"), P_, w("out.linear.bias"), k::Act::none, -1, "out.b");
+  out_a_ = G->linear(a, w.out.W, P_, w.out.b, k::Act::none, -1, "out.a");
+  out_b_ = G->linear(b, w.out.W, P_, w.out.b, k::Act::none, -1, "out.b");
   G->mark_output(out_a_);
   G->mark_output(out_b_);
-  pe_ = w("embed_timestep.sequence_pos_encoder.pe");
+  pe_ = w.time_pe;
   g::CompileOptions o = opt;
   if (!o.packs) o.packs = &m.packs();  // weights packed once per model
   prog_ = std::make_unique<g::Program>(G, o);
@@ -386,16 +326,15 @@ void Denoiser::set_frames(int64_t T) {
 void Denoiser::build_embedding(const g::CompileOptions& opt) {
   const ModelFile& m = *model_;
   const int64_t C = C_, R = Kc_ * B_;
-  auto w = [&](const std::string& n) { return m.f32("decoder.net." + n); };
+  const DenoiserW& w = m.weights().denoiser;
   auto E = std::make_shared<g::Graph>();
   e_temb_ = E->input("pe[t]", R, C);
   e_cond_ = E->input("cond", R, m.config().clip_width);
-  g::TId te = E->linear(e_temb_, w("embed_timestep.time_embed.0.weight"), C,
-                        w("embed_timestep.time_embed.0.bias"), k::Act::silu, -1, "time_embed.0");
-  te = E->linear(te, w("embed_timestep.time_embed.2.weight"), C,
-                 w("embed_timestep.time_embed.2.bias"), k::Act::none, -1, "time_embed.2");
-  g::TId emb = E->linear(e_cond_, w("text_embed.weight"), C, w("text_embed.bias"), k::Act::none, te,
-                         "text_embed");
+  g::TId te =
+      E->linear(e_temb_, w.time_embed0.W, C, w.time_embed0.b, k::Act::silu, -1, "time_embed.0");
+  te = E->linear(te, w.time_embed2.W, C, w.time_embed2.b, k::Act::none, -1, "time_embed.2");
+  g::TId emb =
+      E->linear(e_cond_, w.text_embed.W, C, w.text_embed.b, k::Act::none, te, "text_embed");
   g::TId semb = E->act(emb, k::Act::silu, "silu(emb)");
   for (AdaProjection& a : ada_) {
     a.out = E->linear(semb, a.W, a.n, a.bias, k::Act::none, -1, a.name);

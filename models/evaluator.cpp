@@ -5,43 +5,11 @@
 #include <cstring>
 
 #include "kernels/error.h"
+#include "models/layers.h"
 
 namespace tmo {
 
 namespace {
-
-constexpr float kLnEps = 1e-5f;  // nn.TransformerEncoderLayer's and nn.LayerNorm's default
-
-// One post-norm nn.TransformerEncoderLayer (batch first, GELU) on (B items x N rows, W):
-//   x = norm1(x + out_proj(MHA(x))); x = norm2(x + linear2(gelu(linear1(x)))).
-// last: only row `pick` of each item is read afterwards, so after the keys and values are made
-// for all rows, the queries, the residual and everything after are that row's (B rows out).
-g::TId encoder_layer(g::Graph& G, const ModelFile& m, const std::string& p, g::TId x, int64_t B,
-                     g::Dim N, int64_t W, int64_t H, int64_t ff, g::IntSlot kv_valid, bool last) {
-  const g::Dim R = B * N;
-  g::TId qkv = G.linear(x, m.f32(p + "self_attn.in_proj_weight"), 3 * W,
-                        m.f32(p + "self_attn.in_proj_bias"), k::Act::none, -1, p + "qkv");
-  g::TId q = G.view(qkv, 0, R, 0, W), kk = G.view(qkv, 0, R, W, W), v = G.view(qkv, 0, R, 2 * W, W);
-  g::TId res = x;
-  if (last) {
-    q = G.pick_rows(q, B, N, p + "q_row");
-    res = G.pick_rows(x, B, N, p + "residual_row");
-  }
-  k::AttnDesc d;
-  d.B = B;  // Nq, Nk from the rows of q and k
-  d.H = H;
-  d.dh = W / H;
-  g::TId att = G.attention(q, kk, v, d, kv_valid, p + "attention");
-  g::TId s = G.linear(att, m.f32(p + "self_attn.out_proj.weight"), W,
-                      m.f32(p + "self_attn.out_proj.bias"), k::Act::none, res, p + "out_proj");
-  g::TId h =
-      G.layernorm(s, m.f32(p + "norm1.weight"), m.f32(p + "norm1.bias"), kLnEps, p + "norm1");
-  g::TId f = G.linear(h, m.f32(p + "linear1.weight"), ff, m.f32(p + "linear1.bias"), k::Act::gelu,
-                      -1, p + "linear1");
-  s = G.linear(f, m.f32(p + "linear2.weight"), W, m.f32(p + "linear2.bias"), k::Act::none, h,
-               p + "linear2");
-  return G.layernorm(s, m.f32(p + "norm2.weight"), m.f32(p + "norm2.bias"), kLnEps, p + "norm2");
-}
 
 constexpr int64_t kP = kMotionFeatures,
                   kF = kEvalMotionFeatures;  // 262 per person; 258 without contacts
@@ -68,7 +36,7 @@ Evaluator::Evaluator(std::shared_ptr<const ModelFile> model, int64_t max_batch, 
                 std::to_string(max_frames));
   C_ = c.latent_dim;
   ctx_ = c.clip_ctx;
-  latent_scale_ = model_->f32("latent_scale")[0];
+  latent_scale_ = model_->weights().evaluator.latent_scale[0];
   valid_.assign(size_t(max_batch_), 1);
   ids_.assign(size_t(max_batch_ * ctx_), 0);
   pick_.assign(size_t(max_batch_), 0);
@@ -80,29 +48,20 @@ void Evaluator::prepare_motion() {
   const ModelConfig& c = m.config();
   const int64_t B = max_batch_, C = C_;
   const g::Dim N = g::Dim::T() + 1, R = B * N;
-  const std::string p = "motion_encoder.";
-  pe_ = m.f32(p + "sequence_pos_encoder.pe");
+  const EvaluatorW& w = m.weights().evaluator;
+  pe_ = w.motion_pe;
   auto G = std::make_shared<g::Graph>(max_frames_);
   m_in_ = G->input("motion", R, kInCols);
   m_pe_ = G->input("pe[:T+1]", R, C);
-  // [embed_motion.weight | embed_motion.bias | query_token], (C, 518)
-  std::vector<float> w(static_cast<size_t>(C * kInCols));
-  const float* we = m.f32(p + "embed_motion.weight");
-  const float* be = m.f32(p + "embed_motion.bias");
-  const float* qt = m.f32(p + "query_token");
-  for (int64_t o = 0; o < C; ++o) {
-    std::memcpy(&w[size_t(o * kInCols)], we + o * 2 * kF, sizeof(float) * 2 * kF);
-    w[size_t(o * kInCols + 2 * kF)] = be[o];
-    w[size_t(o * kInCols + 2 * kF + 1)] = qt[o];
-  }
-  g::TId h =
-      G->linear(m_in_, G->own(std::move(w)), C, nullptr, k::Act::none, m_pe_, "embed_motion");
+  // [embed_motion.weight | embed_motion.bias | query_token]: the bias and the query token come
+  // from the input's last two columns (models/weights.h)
+  g::TId h = G->linear(m_in_, w.motion_in, C, nullptr, k::Act::none, m_pe_, "embed_motion");
   for (int64_t i = 0; i < c.num_layers; ++i)
-    h = encoder_layer(*G, m, p + "transformer.layers." + std::to_string(i) + ".", h, B, N, C,
+    h = encoder_layer(*G, w.motion_layers[size_t(i)],
+                      "motion_encoder.transformer.layers." + std::to_string(i) + ".", h, B, N, C,
                       c.num_heads, c.ff_size, g::IntSlot::valid, i + 1 == c.num_layers);
-  h = G->layernorm(h, m.f32(p + "out_ln.weight"), m.f32(p + "out_ln.bias"), kLnEps, "out_ln");
-  m_out_ = G->linear(h, m.f32(p + "out.weight"), kEmbedDim, m.f32(p + "out.bias"), k::Act::none, -1,
-                     "out");
+  h = G->layernorm(h, w.motion_ln.w, w.motion_ln.b, kLayerNormEps, "out_ln");
+  m_out_ = G->linear(h, w.motion_out.W, kEmbedDim, w.motion_out.b, k::Act::none, -1, "out");
   G->mark_output(m_out_);
   g::CompileOptions o = opt_;
   if (!o.packs) o.packs = &m.packs();  // weights packed once per model
@@ -118,19 +77,16 @@ void Evaluator::prepare_text() {
   if (tprog_) return;
   const ModelFile& m = *model_;
   const ModelConfig& c = m.config();
-  const int64_t B = max_batch_, N = ctx_, W = c.clip_width, R = B * N;
+  const int64_t B = max_batch_, N = ctx_, W = c.clip_width;
+  const EvaluatorW& w = m.weights().evaluator;
   auto G = std::make_shared<g::Graph>();
-  g::TId x = G->gather(m.f32("token_embedding.weight"), c.clip_vocab, W, R, "token_embedding");
-  std::vector<float> pos(static_cast<size_t>(R * W));
-  const float* pe = m.f32("positional_embedding");
-  for (int64_t b = 0; b < B; ++b) std::copy(pe, pe + N * W, pos.begin() + b * N * W);
-  x = G->add(x, G->constant("positional_embedding", std::move(pos), R, W), 1, 1, "embed");
+  g::TId x = embed_tokens(*G, w.text_embed, c.clip_vocab, B, N, W);
   for (int64_t i = 0; i < c.text_enc_layers; ++i)
-    x = encoder_layer(*G, m, "textTransEncoder.layers." + std::to_string(i) + ".", x, B, N, W,
-                      c.text_enc_heads, c.text_enc_ff, g::IntSlot::none,
-                      i + 1 == c.text_enc_layers);
-  x = G->layernorm(x, m.f32("text_ln.weight"), m.f32("text_ln.bias"), kLnEps, "text_ln");
-  t_out_ = G->linear(x, m.f32("out.weight"), kEmbedDim, m.f32("out.bias"), k::Act::none, -1, "out");
+    x = encoder_layer(
+        *G, w.text_layers[size_t(i)], "textTransEncoder.layers." + std::to_string(i) + ".", x, B, N,
+        W, c.text_enc_heads, c.text_enc_ff, g::IntSlot::none, i + 1 == c.text_enc_layers);
+  x = G->layernorm(x, w.text_ln.w, w.text_ln.b, kLayerNormEps, "text_ln");
+  t_out_ = G->linear(x, w.text_out.W, kEmbedDim, w.text_out.b, k::Act::none, -1, "out");
   G->mark_output(t_out_);
   g::CompileOptions o = opt_;
   if (!o.packs) o.packs = &m.packs();

@@ -345,6 +345,7 @@ std::shared_ptr<const ModelFile> ModelFile::load(std::unique_ptr<st::File> f) {
   }
   m->path_ = fn;
   m->file_ = std::move(f);
+  m->weights_ = resolve_weights(*m);
   return m;
 }
 

@@ -19,6 +19,7 @@
 #include "graph/safetensors.h"
 #include "kernels/kernels.h"
 #include "models/config.h"
+#include "models/weights.h"
 
 namespace tmo {
 
@@ -86,15 +87,18 @@ class ModelFile {
   // denoiser_parameters(), or for the evaluator every tensor but the pe buffer.
   int64_t parameters() const;
 
-  // Weights the builders derive from stored ones (a column slice, a transposition, -exp(A_log),
-  // a halved projection): made once per model on first use by `make` (which fills n floats),
-  // then shared by every program and context; the pointer lives as long as the model. Thread-
-  // safe. `key` names the derivation ("blocks.0.linear.weight[:, :C]").
+  // Weights derived from stored ones (a column slice, a transposition, -exp(A_log), a halved
+  // projection; models/weights.cpp makes them at load): made once per model on first use by
+  // `make` (which fills n floats), then shared by every program and context; the pointer lives
+  // as long as the model. Thread-safe. `key` names the derivation
+  // ("blocks.0.linear.weight[:, :C]").
   const float* derived(const std::string& key, int64_t n,
                        const std::function<void(float*)>& make) const;
   // The packed weights of every program compiled on this model (g::PackCache): a weight is
   // packed once per layout, however many programs and contexts use it.
   g::PackCache& packs() const { return *packs_; }
+  // Every weight, typed per block (models/weights.h), resolved and derived once at load.
+  const ModelWeights& weights() const { return weights_; }
 
  private:
   struct Entry {
@@ -112,6 +116,7 @@ class ModelFile {
   mutable std::mutex derived_mu_;
   mutable std::map<std::string, std::vector<float>> derived_;  // node-based: stable data()
   std::unique_ptr<g::PackCache> packs_ = std::make_unique<g::PackCache>();
+  ModelWeights weights_;
   std::string merges_;
   std::vector<float> mean_, std_;
   std::string storage_dtype_;
