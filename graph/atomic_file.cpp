@@ -12,6 +12,8 @@
 #include <cstring>
 #include <random>
 
+#include "graph/input_file.h"
+
 namespace tmo {
 
 namespace {
@@ -21,22 +23,12 @@ std::string label(const std::string& what, const std::string& path) {
 }
 std::string why() { return std::strerror(errno); }
 
-const char* kind_of(mode_t m) {
-  if (S_ISDIR(m)) return "folder";
-  if (S_ISLNK(m)) return "symbolic link";
-  if (S_ISFIFO(m)) return "FIFO";
-  if (S_ISCHR(m)) return "character device";
-  if (S_ISBLK(m)) return "block device";
-  if (S_ISSOCK(m)) return "socket";
-  return "special file";
-}
-
 // What a destination that is not a regular file gets (one sentence after the label).
 std::string refuse(const std::string& lab, mode_t m) {
   if (S_ISDIR(m)) return lab + " is a folder, not a file";
   if (S_ISLNK(m))
     return lab + " is a symbolic link: refusing to replace it (give the path of the file itself)";
-  return lab + " is a " + kind_of(m) + ", not a regular file: refusing to replace it";
+  return lab + " is " + file_kind(m) + ", not a regular file: refusing to replace it";
 }
 
 uint64_t random64() {

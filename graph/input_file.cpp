@@ -9,16 +9,16 @@
 
 namespace tmo {
 
-namespace {
-const char* kind_of(mode_t m) {
+const char* file_kind(unsigned mode) {
+  const mode_t m = mode_t(mode);
   if (S_ISDIR(m)) return "a folder";
+  if (S_ISLNK(m)) return "a symbolic link";
   if (S_ISFIFO(m)) return "a FIFO";
   if (S_ISCHR(m)) return "a character device";
   if (S_ISBLK(m)) return "a block device";
   if (S_ISSOCK(m)) return "a socket";
   return "a special file";
 }
-}  // namespace
 
 InputFile::InputFile(const std::string& path, const std::string& what)
     : label_(what.empty() ? path : what + " " + path) {
@@ -33,7 +33,7 @@ InputFile::InputFile(const std::string& path, const std::string& what)
   }
   if (!S_ISREG(st.st_mode)) {
     ::close(fd_);
-    throw Error(label_ + ": not a regular file (" + kind_of(st.st_mode) + ")");
+    throw Error(label_ + ": not a regular file (" + file_kind(st.st_mode) + ")");
   }
   // Regular files ignore O_NONBLOCK; clear it anyway so reads are plain blocking reads.
   int fl = ::fcntl(fd_, F_GETFL);

@@ -11,6 +11,10 @@
 
 namespace tmo {
 
+// What a non-regular file is, with its article: "a folder", "a FIFO", "a character device",
+// "a symbolic link", ... (st_mode), for the messages that refuse it.
+const char* file_kind(unsigned mode);
+
 class InputFile {
  public:
   // Throws tmo::Error "<what> <path>: cannot open for reading (<strerror>)" or
