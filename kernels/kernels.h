@@ -67,6 +67,16 @@ struct MatmulDesc {
   bool residual = false;  // Y = epi(XW^T + b) + R; R may alias Y (in-place residual)
   WType wtype = WType::f32;
 };
+// The descriptor of a plain (max_M, K) x (N, K)^T product: dense strides, no bias, no
+// epilogue, no residual (set those fields after).
+inline MatmulDesc matmul_desc(int64_t max_M, int64_t K, int64_t N, WType wtype = WType::f32) {
+  MatmulDesc d;
+  d.max_M = max_M;
+  d.K = K;
+  d.N = N;
+  d.wtype = wtype;
+  return d;
+}
 // The weights of one product packed into panels for the kernel the CPU runs (f32, bf16 on
 // AVX512-BF16, bf16 on AMX, or f32 rounded to bf16 when emulated), with the bias padded to
 // whole panels. Immutable once made: many Matmuls (of many programs and threads) share one.

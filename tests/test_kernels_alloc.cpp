@@ -44,13 +44,9 @@ std::vector<Case> cases(Bufs& m, bool big, std::vector<std::unique_ptr<k::Matmul
   std::vector<Case> v;
   // matmul: M N K = 200 160 64 (2M MACs, 5 x 3 tasks) or 4 24 16
   for (k::WType wt : {k::WType::f32, k::WType::bf16}) {
-    k::MatmulDesc md;
-    md.max_M = big ? 200 : 4;
-    md.K = big ? 64 : 16;
-    md.N = big ? 160 : 24;
+    k::MatmulDesc md = k::matmul_desc(big ? 200 : 4, big ? 64 : 16, big ? 160 : 24, wt);
     md.bias = true;
     md.act = Act::gelu;
-    md.wtype = wt;
     mms.push_back(std::make_unique<k::Matmul>(md, A, Bf));
     const k::Matmul* mm = mms.back().get();
     const int64_t M = md.max_M;

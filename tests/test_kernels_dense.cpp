@@ -63,10 +63,7 @@ TEST(Matmul, F32EveryEpilogueAndShape) {
           auto bias = random_floats(size_t(s.N), seed + 1);
           auto X = random_floats(size_t(s.M * s.K), seed + 2);
           auto R = random_floats(size_t(s.M * s.N), seed + 3);
-          k::MatmulDesc d;
-          d.max_M = s.M + 3;
-          d.K = s.K;
-          d.N = s.N;
+          k::MatmulDesc d = k::matmul_desc(s.M + 3, s.K, s.N);
           d.bias = variant >= 1;
           d.act = act;
           d.residual = variant == 2;
@@ -95,16 +92,12 @@ TEST(Matmul, StridedAndInPlaceResidual) {
           float* Y = Ybuf.data() + 5;
           auto R = block(Y, ldy, M, N);
           auto untouched = Ybuf;
-          k::MatmulDesc d;
-          d.max_M = M;
-          d.K = K;
-          d.N = N;
+          k::MatmulDesc d = k::matmul_desc(M, K, N, wt);
           d.ldx = ldx;
           d.ldy = ldy;
           d.bias = true;
           d.act = Act::gelu;
           d.residual = true;  // R aliases Y
-          d.wtype = wt;
           k::Matmul mm(d, W.data(), bias.data());
           mm.run(X, Y, M - 1, Y);  // M < max_M
           std::vector<float> Xin(X, X + (M - 1) * ldx), Win = W;
@@ -147,14 +140,10 @@ TEST(Matmul, Bf16WithinDerivedBound) {
             auto bias = random_floats(size_t(s.N), 12);
             auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 13), -3.f, 3.f);
             auto R = random_floats(size_t(s.M * s.N), 14);
-            k::MatmulDesc d;
-            d.max_M = s.M;
-            d.K = s.K;
-            d.N = s.N;
+            k::MatmulDesc d = k::matmul_desc(s.M, s.K, s.N, k::WType::bf16);
             d.bias = true;
             d.act = act;
             d.residual = true;
-            d.wtype = k::WType::bf16;
             k::Matmul mm(d, W.data(), bias.data());
             std::vector<float> Y(size_t(s.M * s.N));
             mm.run(X.data(), Y.data(), s.M, R.data());
@@ -184,10 +173,7 @@ TEST(Matmul, Bf16WithinDerivedBound) {
 }
 
 TEST(Matmul, RejectsBadArguments) {
-  k::MatmulDesc d;
-  d.max_M = 4;
-  d.K = 3;
-  d.N = 2;
+  k::MatmulDesc d = k::matmul_desc(4, 3, 2);
   std::vector<float> W(6, 1.f), X(12, 1.f), Y(8);
   k::Matmul mm(d, W.data(), nullptr);
   EXPECT_THROW(mm.run(X.data(), Y.data(), 5), Error);
@@ -222,13 +208,9 @@ TEST(Matmul, RunMakesNoHeapAllocationAfterWarmUp) {
       auto W = random_floats(size_t(N * K), 5);
       auto X = random_floats(size_t(M * K), 6);
       std::vector<float> Y(size_t(M * N), 0.f);
-      k::MatmulDesc d;
-      d.max_M = M;
-      d.K = K;
-      d.N = N;
+      k::MatmulDesc d = k::matmul_desc(M, K, N, wt);
       d.act = Act::gelu;
       d.residual = true;
-      d.wtype = wt;
       k::Matmul mm(d, W.data(), nullptr);
       mm.run(X.data(), Y.data(), M, Y.data());  // warm-up (OpenMP team, thread stacks)
       mm.run(X.data(), Y.data(), 1, Y.data());
@@ -853,10 +835,7 @@ TEST(Microkernels, MatmulNamesTheKernelItRuns) {
     k::set_isa(is);
     k::set_amx(false);
     auto W = random_floats(8 * 16, 1);
-    k::MatmulDesc d;
-    d.max_M = 4;
-    d.K = 16;
-    d.N = 8;
+    k::MatmulDesc d = k::matmul_desc(4, 16, 8);
     k::Matmul f32(d, W.data(), nullptr);
     EXPECT_EQ(std::string(f32.impl_name()), std::string("tmo:") + kd::kernels(is).f32_gemm.name);
     EXPECT_EQ(std::string(f32.impl_name()).find("bf16"), std::string::npos);

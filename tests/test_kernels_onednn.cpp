@@ -23,10 +23,7 @@ TEST(OnednnMatmul, MatchesReferenceAndNative) {
                X = test::random_floats(size_t(s.M * s.K), 2),
                b = test::random_floats(size_t(s.N), 3),
                R = test::random_floats(size_t(s.M * s.N), 4);
-          k::MatmulDesc d;
-          d.max_M = s.M;
-          d.K = s.K;
-          d.N = s.N;
+          k::MatmulDesc d = k::matmul_desc(s.M, s.K, s.N);
           d.bias = true;
           d.act = a;
           d.residual = res;
@@ -48,13 +45,9 @@ TEST(OnednnMatmul, StridedAndBf16) {
   const int64_t M = 20, K = 48, N = 24, ldx = 64, ldy = 40;
   auto W = test::random_floats(size_t(N * K), 5), X = test::random_floats(size_t(M * ldx), 6);
   for (k::WType wt : {k::WType::f32, k::WType::bf16}) {
-    k::MatmulDesc d;
-    d.max_M = M;
-    d.K = K;
-    d.N = N;
+    k::MatmulDesc d = k::matmul_desc(M, K, N, wt);
     d.ldx = ldx;
     d.ldy = ldy;
-    d.wtype = wt;
     k::OnednnMatmul dm(d, W.data(), nullptr);
     k::Matmul nm(d, W.data(), nullptr);
     std::vector<float> y1(size_t(M * ldy), 7.f), y2(y1.size(), 7.f);
