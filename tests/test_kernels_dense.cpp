@@ -364,6 +364,44 @@ struct AttnCase {
   float qmag = 2.f;  // q in [-qmag, qmag]: large logits make the kernel raise its softmax
                      // offset in later key blocks (rescaling O and the sums)
 };
+std::string attn_case_name(const AttnCase& c) {
+  return "B " + std::to_string(c.B) + " Nq " + std::to_string(c.Nq) + " Nk " +
+         std::to_string(c.Nk) + " H " + std::to_string(c.H) + " dh " + std::to_string(c.dh) +
+         " zero " + std::to_string(c.zero_attn) + " causal " + std::to_string(c.causal) + " mask " +
+         std::to_string(c.mask) + " qmag " + std::to_string(c.qmag);
+}
+// A case's descriptor and random q, k, v. Strided: q, k, v are the thirds of one fused
+// (Nq = Nk) buffer, or of wider ones, and o rows have 5 columns more than H dh.
+struct AttnOperands {
+  k::AttnDesc d;
+  int64_t hd = 0;  // H dh
+  std::vector<float> qb, kb, vb;
+  bool strided = false;
+  const float* q() const { return qb.data() + (strided ? 1 : 0); }
+  const float* kk() const { return kb.data() + (strided ? hd + 1 : 0); }
+  const float* v() const { return vb.data() + (strided ? 2 * hd : 0); }
+};
+AttnOperands attn_operands(const AttnCase& c, bool bf16) {
+  AttnOperands a;
+  a.hd = c.H * c.dh;
+  a.strided = c.strided;
+  k::AttnDesc& d = a.d;
+  d.B = c.B;
+  d.Nq = c.Nq;
+  d.Nk = c.Nk;
+  d.H = c.H;
+  d.dh = c.dh;
+  d.zero_attn = c.zero_attn;
+  d.causal = c.causal;
+  d.bf16 = bf16;
+  const int64_t ld = c.strided ? 3 * a.hd + 1 : a.hd;
+  d.ldq = d.ldk = d.ldv = ld;
+  d.ldo = c.strided ? a.hd + 5 : a.hd;
+  a.qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
+  a.kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
+  a.vb = random_floats(size_t(c.B * c.Nk * ld), 3);
+  return a;
+}
 
 TEST(Attention, MatchesReference) {
   const AttnCase cases[] = {{1, 1, 1, 1, 8, false, false, false, false},
@@ -379,29 +417,11 @@ TEST(Attention, MatchesReference) {
                             {1, 150, 200, 3, 24, false, true, false, false, 60.f}};
   each_config([&] {
     for (const AttnCase& c : cases) {
-      SCOPED_TRACE("B " + std::to_string(c.B) + " Nq " + std::to_string(c.Nq) + " Nk " +
-                   std::to_string(c.Nk) + " H " + std::to_string(c.H) + " dh " +
-                   std::to_string(c.dh) + " zero " + std::to_string(c.zero_attn) + " causal " +
-                   std::to_string(c.causal) + " mask " + std::to_string(c.mask));
-      const int64_t hd = c.H * c.dh;
-      k::AttnDesc d;
-      d.B = c.B;
-      d.Nq = c.Nq;
-      d.Nk = c.Nk;
-      d.H = c.H;
-      d.dh = c.dh;
-      d.zero_attn = c.zero_attn;
-      d.causal = c.causal;
-      // strided: q, k, v are the thirds of one fused (Nq = Nk) buffer, or of wider ones
-      const int64_t ld = c.strided ? 3 * hd + 1 : hd;
-      d.ldq = d.ldk = d.ldv = ld;
-      d.ldo = c.strided ? hd + 5 : hd;
-      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
-      auto kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
-      auto vb = random_floats(size_t(c.B * c.Nk * ld), 3);
-      const float* q = qb.data() + (c.strided ? 1 : 0);
-      const float* kk = kb.data() + (c.strided ? hd + 1 : 0);
-      const float* v = vb.data() + (c.strided ? 2 * hd : 0);
+      SCOPED_TRACE(attn_case_name(c));
+      const AttnOperands a = attn_operands(c, false);
+      const k::AttnDesc& d = a.d;
+      const int64_t hd = a.hd;
+      const float *q = a.q(), *kk = a.kk(), *v = a.v();
       std::vector<int32_t> valid;
       for (int64_t b = 0; b < c.B; ++b)
         valid.push_back(int32_t(std::max<int64_t>(1, c.Nk - 3 - 17 * b)));
@@ -518,30 +538,11 @@ TEST(Attention, Bf16AmxMatchesBf16Reference) {
   for (int threads : {1, 2})
     for (const AttnCase& c : cases) {
       omp_set_num_threads(threads);
-      SCOPED_TRACE("threads " + std::to_string(threads) + " B " + std::to_string(c.B) + " Nq " +
-                   std::to_string(c.Nq) + " Nk " + std::to_string(c.Nk) + " H " +
-                   std::to_string(c.H) + " dh " + std::to_string(c.dh) + " zero " +
-                   std::to_string(c.zero_attn) + " causal " + std::to_string(c.causal) + " mask " +
-                   std::to_string(c.mask) + " qmag " + std::to_string(c.qmag));
-      const int64_t hd = c.H * c.dh;
-      k::AttnDesc d;
-      d.B = c.B;
-      d.Nq = c.Nq;
-      d.Nk = c.Nk;
-      d.H = c.H;
-      d.dh = c.dh;
-      d.zero_attn = c.zero_attn;
-      d.causal = c.causal;
-      d.bf16 = true;
-      const int64_t ld = c.strided ? 3 * hd + 1 : hd;
-      d.ldq = d.ldk = d.ldv = ld;
-      d.ldo = c.strided ? hd + 5 : hd;
-      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
-      auto kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
-      auto vb = random_floats(size_t(c.B * c.Nk * ld), 3);
-      const float* q = qb.data() + (c.strided ? 1 : 0);
-      const float* kk = kb.data() + (c.strided ? hd + 1 : 0);
-      const float* v = vb.data() + (c.strided ? 2 * hd : 0);
+      SCOPED_TRACE("threads " + std::to_string(threads) + " " + attn_case_name(c));
+      AttnOperands a = attn_operands(c, true);
+      k::AttnDesc& d = a.d;
+      const int64_t hd = a.hd;
+      const float *q = a.q(), *kk = a.kk(), *v = a.v();
       // item 0: some keys masked; item 1: all masked (o = 0, or the zero key's o = 0)
       std::vector<int32_t> valid(size_t(c.B), 0);
       valid[0] = int32_t(std::max<int64_t>(1, c.Nk - 3));
