@@ -7,10 +7,13 @@
 #include <random>
 #include <vector>
 
+#include "bench_util.h"
 #include "kernels/kernels.h"
 
 namespace {
 using namespace tmo;
+using bench::report_rate;
+using bench::time_loop;
 
 // 2 threads, or $TMO_BENCH_THREADS (a loaded machine is easier to read single-threaded).
 void set_threads() {
@@ -32,20 +35,12 @@ void matmul(benchmark::State& st, k::WType wt) {
   const int64_t M = st.range(0), K = st.range(1), N = st.range(2);
   auto W = rnd(size_t(N * K), 1), X = rnd(size_t(M * K), 2), b = rnd(size_t(N), 3);
   std::vector<float> Y(size_t(M * N));
-  k::MatmulDesc d;
-  d.max_M = M;
-  d.K = K;
-  d.N = N;
+  k::MatmulDesc d = k::matmul_desc(M, K, N, wt);
   d.bias = true;
-  d.wtype = wt;
   MM mm(d, W.data(), b.data());
   st.SetLabel(mm.impl_name());
-  for (auto _ : st) {
-    mm.run(X.data(), Y.data(), M);
-    benchmark::ClobberMemory();
-  }
-  st.counters["FLOP/s"] =
-      benchmark::Counter(2.0 * M * K * N, benchmark::Counter::kIsIterationInvariantRate);
+  time_loop(st, [&] { mm.run(X.data(), Y.data(), M); });
+  report_rate(st, "FLOP/s", 2.0 * M * K * N);
 }
 // Native kernels (what the engine runs) and oneDNN's primitive on the same shapes, side by side.
 void matmul_f32(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::f32); }
@@ -85,12 +80,10 @@ void attention_shape(benchmark::State& st, int64_t N, int64_t H, int64_t dh, boo
   d.ldq = d.ldk = d.ldv = 3 * hd;
   std::vector<float> qkv = rnd(size_t(d.B * d.Nq * 3 * hd), 4), o(size_t(d.B * d.Nq * hd));
   const std::vector<int32_t> valid(size_t(d.B), int32_t(N));
-  for (auto _ : st) {
+  time_loop(st, [&] {
     k::attention(d, qkv.data(), qkv.data() + hd, qkv.data() + 2 * hd, o.data(), valid.data());
-    benchmark::ClobberMemory();
-  }
-  st.counters["FLOP/s"] = benchmark::Counter(4.0 * d.B * d.H * d.Nq * d.Nk * d.dh,
-                                             benchmark::Counter::kIsIterationInvariantRate);
+  });
+  report_rate(st, "FLOP/s", 4.0 * d.B * d.H * d.Nq * d.Nk * d.dh);
 }
 void attention(benchmark::State& st) { attention_shape(st, 420, 16, 64); }
 void attention_intergen(benchmark::State& st) { attention_shape(st, 210, 8, 128); }
@@ -106,12 +99,8 @@ void layernorm(benchmark::State& st) {
   const int64_t R = 840, C = 1024;
   auto x = rnd(size_t(R * C), 5), g = rnd(size_t(C), 6), b = rnd(size_t(C), 7);
   std::vector<float> y(size_t(R * C));
-  for (auto _ : st) {
-    k::layernorm(x.data(), C, y.data(), C, R, C, g.data(), b.data(), 1e-5f);
-    benchmark::ClobberMemory();
-  }
-  st.counters["bytes/s"] =
-      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+  time_loop(st, [&] { k::layernorm(x.data(), C, y.data(), C, R, C, g.data(), b.data(), 1e-5f); });
+  report_rate(st, "bytes/s", 8.0 * R * C);
 }
 BENCHMARK(layernorm)->UseRealTime();
 
@@ -120,12 +109,9 @@ void adaln(benchmark::State& st) {
   const int64_t R = 840, C = 1024;
   auto x = rnd(size_t(R * C), 5), ss = rnd(size_t(2 * 2 * C), 6);
   std::vector<float> y(size_t(R * C));
-  for (auto _ : st) {
-    k::adaln(x.data(), C, y.data(), C, R, C, R / 2, ss.data(), 2 * C, 1e-5f, true);
-    benchmark::ClobberMemory();
-  }
-  st.counters["bytes/s"] =
-      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+  time_loop(
+      st, [&] { k::adaln(x.data(), C, y.data(), C, R, C, R / 2, ss.data(), 2 * C, 1e-5f, true); });
+  report_rate(st, "bytes/s", 8.0 * R * C);
 }
 BENCHMARK(adaln)->UseRealTime();
 
@@ -133,12 +119,8 @@ void softmax(benchmark::State& st) {
   set_threads();
   const int64_t R = 16 * 420, C = 421;
   auto x = rnd(size_t(R * C), 8);
-  for (auto _ : st) {
-    k::softmax_rows(x.data(), C, R, C);
-    benchmark::ClobberMemory();
-  }
-  st.counters["bytes/s"] =
-      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+  time_loop(st, [&] { k::softmax_rows(x.data(), C, R, C); });
+  report_rate(st, "bytes/s", 8.0 * R * C);
 }
 BENCHMARK(softmax)->UseRealTime();
 
@@ -146,12 +128,8 @@ void gelu(benchmark::State& st) {
   set_threads();
   const int64_t R = 840, C = 2048;
   auto x = rnd(size_t(R * C), 9);
-  for (auto _ : st) {
-    k::activation(x.data(), C, R, C, k::Act::gelu);
-    benchmark::ClobberMemory();
-  }
-  st.counters["bytes/s"] =
-      benchmark::Counter(8.0 * R * C, benchmark::Counter::kIsIterationInvariantRate);
+  time_loop(st, [&] { k::activation(x.data(), C, R, C, k::Act::gelu); });
+  report_rate(st, "bytes/s", 8.0 * R * C);
 }
 BENCHMARK(gelu)->UseRealTime();
 
