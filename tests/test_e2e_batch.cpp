@@ -133,6 +133,27 @@ void expect_same_as_reference(const std::string& D, const std::string& what) {
   EXPECT_EQ(temporaries(D), 0) << what;
 }
 
+// Runs batch on `prompts` once per option set in `extras`: each run exits 0 and writes
+// `files` output files, the same bytes every time. *first: those outputs; *D1: the first
+// run's folder.
+void same_bytes_each_run(const std::string& prompts, const std::vector<std::string>& extras,
+                         size_t files, std::map<std::string, std::string>* first,
+                         std::string* D1 = nullptr) {
+  for (const std::string& extra : extras) {
+    const std::string D = tmo::test::temp_dir() + "/o";
+    auto r = run(batch_cmd(prompts, D, extra));
+    ASSERT_EQ(r.code, 0) << r.err;
+    auto got = outputs(D);
+    EXPECT_EQ(got.size(), files) << extra;
+    if (first->empty()) {
+      *first = got;
+      if (D1) *D1 = D;
+    } else {
+      EXPECT_TRUE(got == *first) << extra;
+    }
+  }
+}
+
 TEST(BatchE2E, SameBytesForAnyBatchSizeAndThreads) {
   const std::string prompts = write_prompts(kPrompts);
   ASSERT_EQ(records(reference()).size(), size_t(kItems));
@@ -150,18 +171,9 @@ TEST(BatchE2E, DpmSolverSameBytesForAnyBatchSizeAndAsGenerate) {
   const std::string prompts = write_prompts(kPrompts);
   std::map<std::string, std::string> first;
   std::string D1;
-  for (const char* extra :
-       {"--sampler dpmpp-2m --steps 4 --batch 1", "--sampler dpmpp-2m --steps 4 --batch 3"}) {
-    const std::string D = tmo::test::temp_dir() + "/o";
-    auto r = run(batch_cmd(prompts, D, extra));
-    ASSERT_EQ(r.code, 0) << r.err;
-    auto got = outputs(D);
-    EXPECT_EQ(got.size(), size_t(2 * kItems));
-    if (first.empty())
-      first = got, D1 = D;
-    else
-      EXPECT_TRUE(got == first) << extra;
-  }
+  ASSERT_NO_FATAL_FAILURE(same_bytes_each_run(
+      prompts, {"--sampler dpmpp-2m --steps 4 --batch 1", "--sampler dpmpp-2m --steps 4 --batch 3"},
+      2 * kItems, &first, &D1));
   std::istringstream in(slurp(D1 + "/manifest.0-of-1.jsonl"));
   std::string l;
   ASSERT_TRUE(std::getline(in, l));
@@ -183,18 +195,10 @@ TEST(BatchE2E, ExportsSameBytesForAnyBatchSizeAndAsGenerate) {
   const std::string prompts = write_prompts(kPrompts);
   std::map<std::string, std::string> first;
   std::string D1;
-  for (const char* extra : {"--formats npy,bvh,smpl --foot-lock --batch 1",
-                            "--formats smpl,bvh,npy --foot-lock --batch 3"}) {
-    const std::string D = tmo::test::temp_dir() + "/o";
-    auto r = run(batch_cmd(prompts, D, extra));
-    ASSERT_EQ(r.code, 0) << r.err;
-    auto got = outputs(D);
-    EXPECT_EQ(got.size(), size_t(5 * kItems));  // npy, 2 bvh, 2 npz
-    if (first.empty())
-      first = got, D1 = D;
-    else
-      EXPECT_TRUE(got == first) << extra;
-  }
+  ASSERT_NO_FATAL_FAILURE(same_bytes_each_run(prompts,
+                                              {"--formats npy,bvh,smpl --foot-lock --batch 1",
+                                               "--formats smpl,bvh,npy --foot-lock --batch 3"},
+                                              5 * kItems, &first, &D1));  // npy, 2 bvh, 2 npz
   merge_ok(D1);
   EXPECT_TRUE(first.count("hug/1.p2.bvh") && first.count("dance-1/2.p1.npz"));
   const std::string job = slurp(D1 + "/job.json");
@@ -233,17 +237,8 @@ TEST(BatchE2E, ExportsSameBytesForAnyBatchSizeAndAsGenerate) {
 TEST(BatchE2E, SameBytesForAnyBatchSizeInBf16) {
   const std::string prompts = write_prompts(kPrompts);
   std::map<std::string, std::string> first;
-  for (const char* extra : {"--precision bf16 --batch 1", "--precision bf16 --batch 3"}) {
-    const std::string D = tmo::test::temp_dir() + "/o";
-    auto r = run(batch_cmd(prompts, D, extra));
-    ASSERT_EQ(r.code, 0) << r.err;
-    auto got = outputs(D);
-    EXPECT_EQ(got.size(), size_t(2 * kItems));
-    if (first.empty())
-      first = got;
-    else
-      EXPECT_TRUE(got == first) << extra;
-  }
+  ASSERT_NO_FATAL_FAILURE(same_bytes_each_run(
+      prompts, {"--precision bf16 --batch 1", "--precision bf16 --batch 3"}, 2 * kItems, &first));
   EXPECT_FALSE(first == outputs(reference())) << "bf16 gave the float32 bytes";
 }
 
