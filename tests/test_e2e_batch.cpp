@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "graph/npy.h"
+#include "support/cli_failure.h"
 #include "support/support.h"
 
 namespace fs = std::filesystem;
@@ -560,14 +561,7 @@ TEST(BatchE2E, BadInputIsOneLineAndRunsNothing) {
     if (c.extra.find("--out-dir") == std::string::npos) cmd += " --out-dir " + shell_quote(D);
     auto r = run(cmd);
     SCOPED_TRACE(cmd);
-    EXPECT_EQ(r.code, c.code) << r.err;
-    std::vector<std::string> lines;
-    std::istringstream in(r.err);
-    for (std::string l; std::getline(in, l);)
-      if (l.rfind("note: ", 0) != 0) lines.push_back(l);
-    ASSERT_EQ(lines.size(), 1u) << r.err;
-    EXPECT_EQ(lines[0].rfind("timotion: ", 0), 0u) << lines[0];
-    EXPECT_TRUE(std::regex_search(lines[0], std::regex(c.want))) << lines[0] << " / " << c.want;
+    EXPECT_TRUE(tmo::test::fails_with_one_line(r, c.code, c.want));
     EXPECT_FALSE(fs::exists(D)) << "the output folder was made";
   }
   // SLURM_ARRAY_TASK_* that describe no shard

@@ -12,11 +12,11 @@
 #include <fstream>
 #include <map>
 #include <random>
-#include <regex>
 #include <sstream>
 
 #include "graph/npy.h"
 #include "graph/safetensors.h"
+#include "support/cli_failure.h"
 #include "support/support.h"
 
 namespace fs = std::filesystem;
@@ -171,22 +171,6 @@ struct Case {
   bool needs_non_root;
   std::string setup;  // shell commands run first in the same shell (e.g. mkfifo {C}/f)
 };
-
-std::string expand(std::string s, const std::string& M, const std::string& D,
-                   const std::string& C) {
-  for (auto [key, val] : {std::pair<std::string, std::string>{"{M}", M}, {"{D}", D}, {"{C}", C}})
-    for (size_t p; (p = s.find(key)) != std::string::npos;) s.replace(p, key.size(), val);
-  return s;
-}
-
-// stderr without the expected "note: ... random weights" lines of synthetic models.
-std::vector<std::string> error_lines(const std::string& err) {
-  std::vector<std::string> lines;
-  std::istringstream in(err);
-  for (std::string l; std::getline(in, l);)
-    if (l.rfind("note: ", 0) != 0) lines.push_back(l);
-  return lines;
-}
 
 const std::string kGen0 = "generate --text 'two people shake hands' --steps 10 ";
 const std::string kGen = kGen0 + "--model {M} ";
@@ -508,24 +492,20 @@ TEST_P(CliErrors, OneLineExitCodeNoOutput) {
   const Inputs& in = inputs();
   ASSERT_FALSE(HasFailure());
   std::string C = tmo::test::temp_dir();
+  auto expand = [&](const std::string& s) {
+    return tmo::test::expand(s, {{"{M}", in.model}, {"{D}", in.dir}, {"{C}", C}});
+  };
   if (!c.setup.empty()) {
-    auto s = run("bash -c " + shell_quote(expand(c.setup, in.model, in.dir, C)));
+    auto s = run("bash -c " + shell_quote(expand(c.setup)));
     ASSERT_EQ(s.code, 0) << c.setup << ": " << s.err;
   }
   const auto before = snapshot(C);
   // `timeout`: a run that blocks (a FIFO opened for reading waits for a writer) fails the case.
-  std::string cmd = "timeout 60 " + shell_quote(tmo::test::timotion_exe()) + " " +
-                    expand(c.args, in.model, in.dir, C);
-  if (!c.setup.empty() && c.setup.rfind("ulimit", 0) == 0)
-    cmd = expand(c.setup, in.model, in.dir, C) + "; " + cmd;
+  std::string cmd = "timeout 60 " + shell_quote(tmo::test::timotion_exe()) + " " + expand(c.args);
+  if (!c.setup.empty() && c.setup.rfind("ulimit", 0) == 0) cmd = expand(c.setup) + "; " + cmd;
   auto r = run("exec bash -c " + shell_quote(cmd));
   SCOPED_TRACE(cmd);
-  EXPECT_EQ(r.code, c.code) << r.err;
-  std::vector<std::string> lines = error_lines(r.err);
-  ASSERT_EQ(lines.size(), 1u) << "stderr:\n" << r.err;
-  EXPECT_EQ(lines[0].rfind("timotion: ", 0), 0u) << lines[0];
-  EXPECT_TRUE(std::regex_search(lines[0], std::regex(c.message)))
-      << lines[0] << "\n  should match: " << c.message;
+  EXPECT_TRUE(tmo::test::fails_with_one_line(r, c.code, c.message));
   // Nothing on the terminal but printable text (the input's control characters are escaped).
   for (char ch : r.err)
     EXPECT_TRUE(ch == '\n' || static_cast<unsigned char>(ch) >= 0x20) << "raw byte " << int(ch);

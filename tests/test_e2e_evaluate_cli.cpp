@@ -8,10 +8,9 @@
 
 #include <filesystem>
 #include <fstream>
-#include <regex>
-#include <sstream>
 
 #include "graph/npy.h"
+#include "support/cli_failure.h"
 #include "support/support.h"
 
 namespace fs = std::filesystem;
@@ -174,15 +173,6 @@ struct Case {
   const char* message;
 };
 
-std::string expand(std::string s, const Inputs& in, const std::string& c) {
-  for (auto [k, v] : {std::pair<std::string, std::string>{"{M}", in.model},
-                      {"{G}", in.gen_model},
-                      {"{D}", in.dir},
-                      {"{C}", c}})
-    for (size_t p; (p = s.find(k)) != std::string::npos;) s.replace(p, k.size(), v);
-  return s;
-}
-
 std::vector<Case> cases() {
   const std::string ev0 =
                         "evaluate --model {M} --texts {D}/texts.txt --gt {D}/gt.npy --r-batch 8"
@@ -250,14 +240,11 @@ TEST_P(EvaluateErrors, OneLineNoFile) {
   const Case& k = GetParam();
   const Inputs& in = inputs();
   std::string c = tmo::test::temp_dir();
-  auto r = run(exe() + " " + expand(k.args, in, c));
-  EXPECT_EQ(r.code, k.code) << r.err;
-  std::vector<std::string> lines;
-  std::istringstream s(r.err);
-  for (std::string l; std::getline(s, l);)
-    if (l.rfind("note: ", 0) != 0) lines.push_back(l);
-  ASSERT_EQ(lines.size(), 1u) << r.err;
-  EXPECT_TRUE(std::regex_search(lines[0], std::regex(k.message))) << lines[0];
+  auto r =
+      run(exe() + " " +
+          tmo::test::expand(
+              k.args, {{"{M}", in.model}, {"{G}", in.gen_model}, {"{D}", in.dir}, {"{C}", c}}));
+  EXPECT_TRUE(tmo::test::fails_with_one_line(r, k.code, k.message));
   EXPECT_TRUE(fs::is_empty(c)) << "a file was left in " << c;
 }
 

@@ -4,11 +4,11 @@
 // importer (assimp) reading the BVH, and the CLI's refusals.
 #include <cstdlib>
 #include <filesystem>
-#include <regex>
 
 #include "graph/npy.h"
 #include "models/export_bvh.h"
 #include "models/export_smpl.h"
+#include "support/cli_failure.h"
 #include "support/motion_synth.h"
 #include "support/support.h"
 
@@ -184,20 +184,13 @@ TEST(Export, BadInputOneLineAndNoFile) {
   tmo::write_npy(c0 + "/huge.npy", huge.data(), {s.T, 2, 262});
   for (const Bad& c : cases) {
     SCOPED_TRACE(c.name);
-    std::string C = tmo::test::temp_dir(), a = c.args;
-    for (auto [k, v] : {std::pair<std::string, std::string>{"{M}", tiny_model()},
-                        {"{C0}", c0},
-                        {"{CN}", fs::path(C).filename().string()},
-                        {"{C}", C}})
-      for (size_t p; (p = a.find(k)) != std::string::npos;) a.replace(p, k.size(), v);
-    auto r = run(exe() + " " + a);
-    EXPECT_EQ(r.code, c.code) << r.err;
-    std::vector<std::string> lines;
-    std::istringstream in(r.err);
-    for (std::string l; std::getline(in, l);)
-      if (l.rfind("note: ", 0) != 0 && l.find(" frames, ") == std::string::npos) lines.push_back(l);
-    ASSERT_EQ(lines.size(), 1u) << r.err;
-    EXPECT_TRUE(std::regex_search(lines[0], std::regex(c.message))) << lines[0];
+    const std::string C = tmo::test::temp_dir();
+    auto r = run(exe() + " " +
+                 tmo::test::expand(c.args, {{"{M}", tiny_model()},
+                                            {"{C0}", c0},
+                                            {"{CN}", fs::path(C).filename().string()},
+                                            {"{C}", C}}));
+    EXPECT_TRUE(tmo::test::fails_with_one_line(r, c.code, c.message, " frames, "));
     for (auto& e : fs::recursive_directory_iterator(C))
       EXPECT_FALSE(e.is_regular_file()) << "left behind: " << e.path();
   }
