@@ -80,12 +80,27 @@ std::vector<float> guided(Golden& g, const g::CompileOptions& opt = {},
   return y;
 }
 
+// The full DDIM sample (50 steps, the set's CFG) from the golden text condition and noise.
+std::vector<float> ddim_sample(const Golden& g) {
+  diff::Sampler s(g.model, g.B, g.T, 50, true);
+  diff::SampleOptions o;
+  o.cfg = g.meta.at("cfg").get<double>();
+  std::vector<float> out(g.noise.f32.size());
+  EXPECT_TRUE(s.sample(g.cond.f32.data(), g.noise.f32.data(), out.data(), o));
+  return out;
+}
+
+// Skips the test when the golden set `name` is absent (dir: its folder); else loads it into g,
+// failing the test when it does not convert.
+#define TMO_LOAD_GOLDEN(g, dir, name) \
+  TMO_REQUIRE_GOLDEN(dir, name);      \
+  Golden g = load(name, dir);         \
+  ASSERT_TRUE(g.model)
+
 class GoldenTest : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(GoldenTest, TextCondition) {
-  TMO_REQUIRE_GOLDEN(dir, GetParam());
-  Golden g = load(GetParam(), dir);
-  ASSERT_TRUE(g.model);
+  TMO_LOAD_GOLDEN(g, dir, GetParam());
   TextEncoder enc(g.model, g.B);
   std::vector<float> c = enc.encode_ids(g.tokens.i32, g.B);
   double e = test::rel_err(c, g.cond.f32);
@@ -94,31 +109,18 @@ TEST_P(GoldenTest, TextCondition) {
 }
 
 TEST_P(GoldenTest, DenoiseConditional) {
-  TMO_REQUIRE_GOLDEN(dir, GetParam());
-  Golden g = load(GetParam(), dir);
-  ASSERT_TRUE(g.model);
-  double e = test::rel_err(denoise(g), g.den_cond.f32);
-  EXPECT_LT(e, kTol);
+  TMO_LOAD_GOLDEN(g, dir, GetParam());
+  EXPECT_LT(test::rel_err(denoise(g), g.den_cond.f32), kTol);
 }
 
 TEST_P(GoldenTest, DenoiseCfg) {
-  TMO_REQUIRE_GOLDEN(dir, GetParam());
-  Golden g = load(GetParam(), dir);
-  ASSERT_TRUE(g.model);
-  double e = test::rel_err(guided(g), g.den_cfg.f32);
-  EXPECT_LT(e, kTol);
+  TMO_LOAD_GOLDEN(g, dir, GetParam());
+  EXPECT_LT(test::rel_err(guided(g), g.den_cfg.f32), kTol);
 }
 
 TEST_P(GoldenTest, FullSampleFromGoldenCond) {
-  TMO_REQUIRE_GOLDEN(dir, GetParam());
-  Golden g = load(GetParam(), dir);
-  ASSERT_TRUE(g.model);
-  diff::Sampler s(g.model, g.B, g.T, 50, true);
-  diff::SampleOptions o;
-  o.cfg = g.meta["cfg"].get<double>();
-  std::vector<float> out(g.noise.f32.size());
-  ASSERT_TRUE(s.sample(g.cond.f32.data(), g.noise.f32.data(), out.data(), o));
-  EXPECT_LT(test::rel_err(out, g.sample.f32), kTol);
+  TMO_LOAD_GOLDEN(g, dir, GetParam());
+  EXPECT_LT(test::rel_err(ddim_sample(g), g.sample.f32), kTol);
 }
 
 // Text, network and sampler together, through the CLI as a user runs it.
@@ -147,9 +149,7 @@ TEST_P(GoldenTest, GenerateRawEndToEnd) {
 // (measured 0.7e-2 to 1.5e-2), ~100x looser than float32, and still far below the signal (a
 // broken kernel gives O(1)).
 TEST_P(GoldenTest, DenoiseBf16WithinBound) {
-  TMO_REQUIRE_GOLDEN(dir, GetParam());
-  Golden g = load(GetParam(), dir);
-  ASSERT_TRUE(g.model);
+  TMO_LOAD_GOLDEN(g, dir, GetParam());
   g::CompileOptions o;
   o.wtype = k::WType::bf16;
   std::string kernel;
@@ -172,9 +172,7 @@ INSTANTIATE_TEST_SUITE_P(All, GoldenTest,
 class DpmGoldenTest : public ::testing::TestWithParam<int> {};
 
 TEST_P(DpmGoldenTest, FullSampleFromGoldenCond) {
-  TMO_REQUIRE_GOLDEN(dir, "timotion-lpa");
-  Golden g = load("timotion-lpa", dir);
-  ASSERT_TRUE(g.model);
+  TMO_LOAD_GOLDEN(g, dir, "timotion-lpa");
   const int K = GetParam();
   NpyArray want = read_npy(dir + "/sample_dpmpp2m_" + std::to_string(K) + ".npy");
   ASSERT_EQ(want.shape, g.noise.shape);
@@ -252,12 +250,7 @@ TEST_P(MixerReferenceTest, DenoiseCfgAndSample) {
   EXPECT_LT(test::rel_err(enc.encode_ids(g.tokens.i32, g.B), g.cond.f32), kTol);
   EXPECT_LT(test::rel_err(denoise(g), g.den_cond.f32), kTol);
   EXPECT_LT(test::rel_err(guided(g), g.den_cfg.f32), kTol);
-  diff::Sampler s(g.model, g.B, g.T, 50, true);
-  diff::SampleOptions o;
-  o.cfg = g.meta["cfg"].get<double>();
-  std::vector<float> out(g.noise.f32.size());
-  ASSERT_TRUE(s.sample(g.cond.f32.data(), g.noise.f32.data(), out.data(), o));
-  EXPECT_LT(test::rel_err(out, g.sample.f32), kTol);
+  EXPECT_LT(test::rel_err(ddim_sample(g), g.sample.f32), kTol);
 }
 
 INSTANTIATE_TEST_SUITE_P(Reference, MixerReferenceTest,
