@@ -16,6 +16,7 @@
 #include "models/motion.h"
 #include "models/sizes.h"
 #include "models/synthetic.h"
+#include "support/small_model.h"
 
 namespace tmo {
 namespace {
@@ -98,26 +99,10 @@ TEST(ModelDesc, SizesHaveOneSource) {
 
 // A model file with one tensor of a block removed from its header (its bytes stay).
 std::vector<uint8_t> without(const std::vector<uint8_t>& bytes, const std::string& name) {
-  uint64_t n = 0;
-  for (int i = 7; i >= 0; --i) n = (n << 8) | bytes[i];
-  json h = json::parse(bytes.begin() + 8, bytes.begin() + 8 + long(n));
-  EXPECT_EQ(h.erase(name), 1u) << name;
-  std::string t = h.dump();
-  std::vector<uint8_t> r(8);
-  for (int i = 0; i < 8; ++i) r[size_t(i)] = uint8_t(uint64_t(t.size()) >> (8 * i));
-  r.insert(r.end(), t.begin(), t.end());
-  r.insert(r.end(), bytes.begin() + 8 + long(n), bytes.end());
-  return r;
+  return test::edit_header(bytes, [&](json& h) { EXPECT_EQ(h.erase(name), 1u) << name; });
 }
 
-std::string load_error(std::vector<uint8_t> bytes) {
-  try {
-    ModelFile::from_memory(std::move(bytes), "m.safetensors");
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "OK";
-}
+using test::load_error;
 
 TEST(ModelDesc, MissingBlockTensorsAreRefusedAtLoadByName) {
   const struct {

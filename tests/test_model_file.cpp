@@ -132,21 +132,20 @@ TEST(ModelFile, ConfigJsonRoundTripsAndNamesBadFields) {
     k.erase(f);
     EXPECT_EQ(err(k), std::string("m.safetensors: config field '") + f + "' is missing");
   }
-  json k = j;
-  k["latent_dim"] = -3;
-  EXPECT_NE(err(k).find("'latent_dim'"), std::string::npos) << err(k);
-  k = j;
-  k["latent_dim"] = "64";
-  EXPECT_NE(err(k).find("'latent_dim' must be an integer"), std::string::npos) << err(k);
-  k = j;
-  k["num_heads"] = 3;
-  EXPECT_NE(err(k).find("'num_heads'"), std::string::npos) << err(k);
-  k = j;
-  k["mixer"] = "lstm";
-  EXPECT_NE(err(k).find("'mixer'"), std::string::npos) << err(k);
-  k = j;
-  k["lpa"] = 1;
-  EXPECT_NE(err(k).find("'lpa' must be true or false"), std::string::npos) << err(k);
+  const struct {
+    const char* field;
+    json value;
+    const char* message;  // a part of the error
+  } bad[] = {{"latent_dim", -3, "'latent_dim'"},
+             {"latent_dim", "64", "'latent_dim' must be an integer"},
+             {"num_heads", 3, "'num_heads'"},
+             {"mixer", "lstm", "'mixer'"},
+             {"lpa", 1, "'lpa' must be true or false"}};
+  for (const auto& b : bad) {
+    json k = j;
+    k[b.field] = b.value;
+    EXPECT_NE(err(k).find(b.message), std::string::npos) << err(k);
+  }
   EXPECT_NE(err(json::array()).find("not a JSON object"), std::string::npos);
 }
 
@@ -430,32 +429,13 @@ TEST(ModelFile, MakeModelRejectsAnUnknownPreset) {
 
 // --- corrupted files --------------------------------------------------------------------
 
-// The error a file image gives, or "OK".
-std::string load_error(std::vector<uint8_t> bytes) {
-  try {
-    ModelFile::from_memory(std::move(bytes), "m.safetensors");
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "OK";
-}
+// load_error, edit_header: support/small_model.h.
+using test::edit_header;
+using test::load_error;
 
-// Re-serialises a file image with an edited header; the data section stays as it was.
-std::vector<uint8_t> edit(const std::vector<uint8_t>& bytes, const std::function<void(json&)>& f) {
-  uint64_t n = 0;
-  for (int i = 7; i >= 0; --i) n = (n << 8) | bytes[i];
-  json h = json::parse(bytes.begin() + 8, bytes.begin() + 8 + n);
-  f(h);
-  std::string t = h.dump();
-  std::vector<uint8_t> r(8);
-  for (int i = 0; i < 8; ++i) r[i] = uint8_t(uint64_t(t.size()) >> (8 * i));
-  r.insert(r.end(), t.begin(), t.end());
-  r.insert(r.end(), bytes.begin() + 8 + n, bytes.end());
-  return r;
-}
 std::vector<uint8_t> edit_config(const std::vector<uint8_t>& bytes,
                                  const std::function<void(json&)>& f) {
-  return edit(bytes, [&](json& h) {
+  return edit_header(bytes, [&](json& h) {
     json c = json::parse(h["__metadata__"]["config"].get<std::string>());
     f(c);
     h["__metadata__"]["config"] = c.dump();
@@ -506,12 +486,9 @@ std::vector<uint8_t> small_model(const std::string& preset) {
 TEST(ModelFile, CorruptFilesEachGiveTheirOwnError) {
   const std::vector<uint8_t> good = small_model("tiny-transformer");
   ASSERT_EQ(load_error(good), "OK");
-  uint64_t hn = 0;
-  for (int i = 7; i >= 0; --i) hn = (hn << 8) | good[i];
+  const uint64_t hn = test::header_length(good);
   auto raw = [&](std::string header) {  // a file with this header text and 16 data bytes
-    std::vector<uint8_t> r(8);
-    for (int i = 0; i < 8; ++i) r[i] = uint8_t(uint64_t(header.size()) >> (8 * i));
-    r.insert(r.end(), header.begin(), header.end());
+    std::vector<uint8_t> r = test::header_bytes(header);
     r.resize(r.size() + 16);
     return r;
   };
@@ -562,30 +539,31 @@ TEST(ModelFile, CorruptFilesEachGiveTheirOwnError) {
       {"metadata not strings", raw("{\"__metadata__\":{\"format\":1}}"),
        "__metadata__ 'format' is not a string"},
       {"no metadata", raw("{}"), "not a timotion model file"},
-      {"wrong format", edit(good, [](json& h) { h["__metadata__"]["format"] = "gguf"; }),
+      {"wrong format", edit_header(good, [](json& h) { h["__metadata__"]["format"] = "gguf"; }),
        "format is 'gguf'"},
-      {"future version", edit(good, [](json& h) { h["__metadata__"]["format_version"] = "2"; }),
+      {"future version",
+       edit_header(good, [](json& h) { h["__metadata__"]["format_version"] = "2"; }),
        "format_version '2' is not supported"},
       {"wrong shape",
-       edit(good,
-            [](json& h) {
-              h[kW]["shape"] = {64, 256};
-            }),
+       edit_header(good,
+                   [](json& h) {
+                     h[kW]["shape"] = {64, 256};
+                   }),
        "tensor '" + kW + "' has shape [64, 256], expected [128, 128]"},
-      {"missing tensor", edit(good, [](json& h) { h.erase(kW); }),
+      {"missing tensor", edit_header(good, [](json& h) { h.erase(kW); }),
        "tensor '" + kW + "' is missing"},
       {"extra tensor",
-       edit(good,
-            [](json& h) {
-              h["decoder.net.blocks.7.bonus"] = {
-                  {"dtype", "F32"}, {"shape", {0}}, {"data_offsets", {0, 0}}};
-            }),
+       edit_header(good,
+                   [](json& h) {
+                     h["decoder.net.blocks.7.bonus"] = {
+                         {"dtype", "F32"}, {"shape", {0}}, {"data_offsets", {0, 0}}};
+                   }),
        "unexpected tensor 'decoder.net.blocks.7.bonus'"},
       {"integer weight",
-       edit(good,
-            [](json& h) {
-              h[kW]["dtype"] = "I32";  // same size as F32
-            }),
+       edit_header(good,
+                   [](json& h) {
+                     h[kW]["dtype"] = "I32";  // same size as F32
+                   }),
        "tensor '" + kW + "' has dtype I32; weights must be F32, BF16 or F16"},
       {"wrong config field", edit_config(good, [](json& c) { c["ff_size"] = 0; }),
        "config field 'ff_size' must be in"},
@@ -594,18 +572,18 @@ TEST(ModelFile, CorruptFilesEachGiveTheirOwnError) {
       {"missing config field", edit_config(good, [](json& c) { c.erase("num_heads"); }),
        "config field 'num_heads' is missing"},
       {"config not JSON",
-       edit(good, [](json& h) { h["__metadata__"]["config"] = "{\"arch\": timotion}"; }),
+       edit_header(good, [](json& h) { h["__metadata__"]["config"] = "{\"arch\": timotion}"; }),
        "config in __metadata__ is not a JSON object"},
       {"vocabulary size against the embedding",
        edit_config(good, [](json& c) { c["clip_vocab"] = 49408; }),
        "tensor 'token_embedding.weight' has shape [514, 64], expected [49408, 64]"},
       {"normalizer of the wrong shape",
-       edit(good,
-            [](json& h) {
-              h["normalizer.std"]["shape"] = {131, 2};
-            }),
+       edit_header(good,
+                   [](json& h) {
+                     h["normalizer.std"]["shape"] = {131, 2};
+                   }),
        "tensor 'normalizer.std' must be F32 [262]"},
-      {"no normalizer", edit(good, [](json& h) { h.erase("normalizer.mean"); }),
+      {"no normalizer", edit_header(good, [](json& h) { h.erase("normalizer.mean"); }),
        "tensor 'normalizer.mean' is missing"},
       // issue 19: repeated keys JSON parsers disagree on, unbounded arrays, bad values
       {"duplicate field in an entry",
