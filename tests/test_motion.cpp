@@ -34,13 +34,7 @@ double max_diff(const Vec3& a, const Vec3& b) {
   return std::max({std::fabs(a[0] - b[0]), std::fabs(a[1] - b[1]), std::fabs(a[2] - b[2])});
 }
 // The reference product: a plain triple loop.
-Mat3 ref_mul(const Mat3& a, const Mat3& b) {
-  Mat3 r{};
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j)
-      for (int k = 0; k < 3; ++k) r[3 * i + j] += a[3 * i + k] * b[3 * k + j];
-  return r;
-}
+Mat3 ref_mul(const Mat3& a, const Mat3& b) { return tmo::test::mat_mul(a, b); }
 Mat3 ref_t(const Mat3& a) {
   Mat3 r;
   for (int i = 0; i < 3; ++i)

@@ -6,6 +6,14 @@
 
 namespace tmo::test {
 
+M3 mat_mul(const M3& a, const M3& b) {
+  M3 r{};
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k) r[3 * i + j] += a[3 * i + k] * b[3 * k + j];
+  return r;
+}
+
 namespace {
 
 const double kPi = 3.14159265358979323846;
@@ -23,13 +31,6 @@ const double kRest[22][3] = {{-0.001795, -0.223333, 0.028219},  {0.069520, -0.09
                              {0.259612, -0.012772, -0.027456},  {-0.253742, -0.013329, -0.021401},
                              {0.249234, 0.008986, -0.001171},   {-0.255298, 0.007772, -0.005559}};
 
-M3 mm(const M3& a, const M3& b) {
-  M3 r{};
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j)
-      for (int k = 0; k < 3; ++k) r[3 * i + j] += a[3 * i + k] * b[3 * k + j];
-  return r;
-}
 V3 mv(const M3& a, const V3& v) {
   V3 r{};
   for (int i = 0; i < 3; ++i)
@@ -69,7 +70,7 @@ M3 local(int j, double ph, double t, int person, double k) {
       break;
     case 16:
     case 17:  // shoulders: arms down, swinging against the legs
-      r = mm(rz(j == 16 ? -1.2 : 1.2), rx(0.35 * k * std::sin(ph + (j == 16 ? kPi : 0))));
+      r = mat_mul(rz(j == 16 ? -1.2 : 1.2), rx(0.35 * k * std::sin(ph + (j == 16 ? kPi : 0))));
       break;
     case 18:
     case 19:
@@ -81,7 +82,7 @@ M3 local(int j, double ph, double t, int person, double k) {
   double w = (0.12 + 0.02 * person) * (k < 1 ? 0.3 : 1.0);
   M3 wob = rot({std::sin(1.3 * j + 0.2), std::cos(0.7 * j), std::sin(2.1 * j + 1.0)},
                w * std::sin(1.7 * t + 0.5 * j));
-  return mm(r, wob);
+  return mat_mul(r, wob);
 }
 
 }  // namespace
@@ -109,10 +110,10 @@ SynthMotion synth_motion(int64_t T, bool walking) {
         double a = 1.6 * t;
         root = {1.5 * std::sin(a), 0.92 + 0.02 * std::cos(2 * ph), 1.5 * std::cos(a)};
         // facing the tangent (+Z rotated by the heading a + 90 degrees about Y), leaning in
-        r[0] = mm(ry(a + kPi / 2), mm(rz(0.08), rx(0.05 * std::sin(ph))));
+        r[0] = mat_mul(ry(a + kPi / 2), mat_mul(rz(0.08), rx(0.05 * std::sin(ph))));
       } else {  // a straight line along +X at 1 m/s, facing +X
         root = {-2.0 + t, 1.0 + 0.02 * std::cos(2 * ph), 2.0};
-        r[0] = mm(ry(kPi / 2), rx(0.06 + 0.04 * std::sin(ph)));
+        r[0] = mat_mul(ry(kPi / 2), rx(0.06 + 0.04 * std::sin(ph)));
       }
       for (int j = 1; j < 22; ++j) r[j] = local(j, ph + p, t, p, k);
       // Forward kinematics: p_j = p_parent + G_parent offset_j, G_j = G_parent R_j.
@@ -123,7 +124,7 @@ SynthMotion synth_motion(int64_t T, bool walking) {
       for (int j = 1; j < 22; ++j) {
         V3 o = mv(g[kPar[j]], s.offsets[p][j]);
         for (int c = 0; c < 3; ++c) q[j][c] = q[kPar[j]][c] + o[c];
-        g[j] = mm(g[kPar[j]], r[j]);
+        g[j] = mat_mul(g[kPar[j]], r[j]);
       }
     }
     // The 262 features (docs/motion-format.md).

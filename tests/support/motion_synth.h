@@ -15,6 +15,9 @@ namespace tmo::test {
 using V3 = std::array<double, 3>;
 using M3 = std::array<double, 9>;  // row-major
 
+// a b: the plain triple loop (the reference product of the motion tests too).
+M3 mat_mul(const M3& a, const M3& b);
+
 struct SynthMotion {
   int64_t T = 0;
   std::vector<float> motion;                  // (T, 2, 262), denormalized
