@@ -63,10 +63,7 @@ TEST(Matmul, F32EveryEpilogueAndShape) {
           auto bias = random_floats(size_t(s.N), seed + 1);
           auto X = random_floats(size_t(s.M * s.K), seed + 2);
           auto R = random_floats(size_t(s.M * s.N), seed + 3);
-          k::MatmulDesc d;
-          d.max_M = s.M + 3;
-          d.K = s.K;
-          d.N = s.N;
+          k::MatmulDesc d = k::matmul_desc(s.M + 3, s.K, s.N);
           d.bias = variant >= 1;
           d.act = act;
           d.residual = variant == 2;
@@ -95,16 +92,12 @@ TEST(Matmul, StridedAndInPlaceResidual) {
           float* Y = Ybuf.data() + 5;
           auto R = block(Y, ldy, M, N);
           auto untouched = Ybuf;
-          k::MatmulDesc d;
-          d.max_M = M;
-          d.K = K;
-          d.N = N;
+          k::MatmulDesc d = k::matmul_desc(M, K, N, wt);
           d.ldx = ldx;
           d.ldy = ldy;
           d.bias = true;
           d.act = Act::gelu;
           d.residual = true;  // R aliases Y
-          d.wtype = wt;
           k::Matmul mm(d, W.data(), bias.data());
           mm.run(X, Y, M - 1, Y);  // M < max_M
           std::vector<float> Xin(X, X + (M - 1) * ldx), Win = W;
@@ -147,14 +140,10 @@ TEST(Matmul, Bf16WithinDerivedBound) {
             auto bias = random_floats(size_t(s.N), 12);
             auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 13), -3.f, 3.f);
             auto R = random_floats(size_t(s.M * s.N), 14);
-            k::MatmulDesc d;
-            d.max_M = s.M;
-            d.K = s.K;
-            d.N = s.N;
+            k::MatmulDesc d = k::matmul_desc(s.M, s.K, s.N, k::WType::bf16);
             d.bias = true;
             d.act = act;
             d.residual = true;
-            d.wtype = k::WType::bf16;
             k::Matmul mm(d, W.data(), bias.data());
             std::vector<float> Y(size_t(s.M * s.N));
             mm.run(X.data(), Y.data(), s.M, R.data());
@@ -184,10 +173,7 @@ TEST(Matmul, Bf16WithinDerivedBound) {
 }
 
 TEST(Matmul, RejectsBadArguments) {
-  k::MatmulDesc d;
-  d.max_M = 4;
-  d.K = 3;
-  d.N = 2;
+  k::MatmulDesc d = k::matmul_desc(4, 3, 2);
   std::vector<float> W(6, 1.f), X(12, 1.f), Y(8);
   k::Matmul mm(d, W.data(), nullptr);
   EXPECT_THROW(mm.run(X.data(), Y.data(), 5), Error);
@@ -222,13 +208,9 @@ TEST(Matmul, RunMakesNoHeapAllocationAfterWarmUp) {
       auto W = random_floats(size_t(N * K), 5);
       auto X = random_floats(size_t(M * K), 6);
       std::vector<float> Y(size_t(M * N), 0.f);
-      k::MatmulDesc d;
-      d.max_M = M;
-      d.K = K;
-      d.N = N;
+      k::MatmulDesc d = k::matmul_desc(M, K, N, wt);
       d.act = Act::gelu;
       d.residual = true;
-      d.wtype = wt;
       k::Matmul mm(d, W.data(), nullptr);
       mm.run(X.data(), Y.data(), M, Y.data());  // warm-up (OpenMP team, thread stacks)
       mm.run(X.data(), Y.data(), 1, Y.data());
@@ -382,6 +364,44 @@ struct AttnCase {
   float qmag = 2.f;  // q in [-qmag, qmag]: large logits make the kernel raise its softmax
                      // offset in later key blocks (rescaling O and the sums)
 };
+std::string attn_case_name(const AttnCase& c) {
+  return "B " + std::to_string(c.B) + " Nq " + std::to_string(c.Nq) + " Nk " +
+         std::to_string(c.Nk) + " H " + std::to_string(c.H) + " dh " + std::to_string(c.dh) +
+         " zero " + std::to_string(c.zero_attn) + " causal " + std::to_string(c.causal) + " mask " +
+         std::to_string(c.mask) + " qmag " + std::to_string(c.qmag);
+}
+// A case's descriptor and random q, k, v. Strided: q, k, v are the thirds of one fused
+// (Nq = Nk) buffer, or of wider ones, and o rows have 5 columns more than H dh.
+struct AttnOperands {
+  k::AttnDesc d;
+  int64_t hd = 0;  // H dh
+  std::vector<float> qb, kb, vb;
+  bool strided = false;
+  const float* q() const { return qb.data() + (strided ? 1 : 0); }
+  const float* kk() const { return kb.data() + (strided ? hd + 1 : 0); }
+  const float* v() const { return vb.data() + (strided ? 2 * hd : 0); }
+};
+AttnOperands attn_operands(const AttnCase& c, bool bf16) {
+  AttnOperands a;
+  a.hd = c.H * c.dh;
+  a.strided = c.strided;
+  k::AttnDesc& d = a.d;
+  d.B = c.B;
+  d.Nq = c.Nq;
+  d.Nk = c.Nk;
+  d.H = c.H;
+  d.dh = c.dh;
+  d.zero_attn = c.zero_attn;
+  d.causal = c.causal;
+  d.bf16 = bf16;
+  const int64_t ld = c.strided ? 3 * a.hd + 1 : a.hd;
+  d.ldq = d.ldk = d.ldv = ld;
+  d.ldo = c.strided ? a.hd + 5 : a.hd;
+  a.qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
+  a.kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
+  a.vb = random_floats(size_t(c.B * c.Nk * ld), 3);
+  return a;
+}
 
 TEST(Attention, MatchesReference) {
   const AttnCase cases[] = {{1, 1, 1, 1, 8, false, false, false, false},
@@ -397,29 +417,11 @@ TEST(Attention, MatchesReference) {
                             {1, 150, 200, 3, 24, false, true, false, false, 60.f}};
   each_config([&] {
     for (const AttnCase& c : cases) {
-      SCOPED_TRACE("B " + std::to_string(c.B) + " Nq " + std::to_string(c.Nq) + " Nk " +
-                   std::to_string(c.Nk) + " H " + std::to_string(c.H) + " dh " +
-                   std::to_string(c.dh) + " zero " + std::to_string(c.zero_attn) + " causal " +
-                   std::to_string(c.causal) + " mask " + std::to_string(c.mask));
-      const int64_t hd = c.H * c.dh;
-      k::AttnDesc d;
-      d.B = c.B;
-      d.Nq = c.Nq;
-      d.Nk = c.Nk;
-      d.H = c.H;
-      d.dh = c.dh;
-      d.zero_attn = c.zero_attn;
-      d.causal = c.causal;
-      // strided: q, k, v are the thirds of one fused (Nq = Nk) buffer, or of wider ones
-      const int64_t ld = c.strided ? 3 * hd + 1 : hd;
-      d.ldq = d.ldk = d.ldv = ld;
-      d.ldo = c.strided ? hd + 5 : hd;
-      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
-      auto kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
-      auto vb = random_floats(size_t(c.B * c.Nk * ld), 3);
-      const float* q = qb.data() + (c.strided ? 1 : 0);
-      const float* kk = kb.data() + (c.strided ? hd + 1 : 0);
-      const float* v = vb.data() + (c.strided ? 2 * hd : 0);
+      SCOPED_TRACE(attn_case_name(c));
+      const AttnOperands a = attn_operands(c, false);
+      const k::AttnDesc& d = a.d;
+      const int64_t hd = a.hd;
+      const float *q = a.q(), *kk = a.kk(), *v = a.v();
       std::vector<int32_t> valid;
       for (int64_t b = 0; b < c.B; ++b)
         valid.push_back(int32_t(std::max<int64_t>(1, c.Nk - 3 - 17 * b)));
@@ -536,30 +538,11 @@ TEST(Attention, Bf16AmxMatchesBf16Reference) {
   for (int threads : {1, 2})
     for (const AttnCase& c : cases) {
       omp_set_num_threads(threads);
-      SCOPED_TRACE("threads " + std::to_string(threads) + " B " + std::to_string(c.B) + " Nq " +
-                   std::to_string(c.Nq) + " Nk " + std::to_string(c.Nk) + " H " +
-                   std::to_string(c.H) + " dh " + std::to_string(c.dh) + " zero " +
-                   std::to_string(c.zero_attn) + " causal " + std::to_string(c.causal) + " mask " +
-                   std::to_string(c.mask) + " qmag " + std::to_string(c.qmag));
-      const int64_t hd = c.H * c.dh;
-      k::AttnDesc d;
-      d.B = c.B;
-      d.Nq = c.Nq;
-      d.Nk = c.Nk;
-      d.H = c.H;
-      d.dh = c.dh;
-      d.zero_attn = c.zero_attn;
-      d.causal = c.causal;
-      d.bf16 = true;
-      const int64_t ld = c.strided ? 3 * hd + 1 : hd;
-      d.ldq = d.ldk = d.ldv = ld;
-      d.ldo = c.strided ? hd + 5 : hd;
-      auto qb = random_floats(size_t(c.B * c.Nq * ld), 1, -c.qmag, c.qmag);
-      auto kb = random_floats(size_t(c.B * c.Nk * ld), 2, -2.f, 2.f);
-      auto vb = random_floats(size_t(c.B * c.Nk * ld), 3);
-      const float* q = qb.data() + (c.strided ? 1 : 0);
-      const float* kk = kb.data() + (c.strided ? hd + 1 : 0);
-      const float* v = vb.data() + (c.strided ? 2 * hd : 0);
+      SCOPED_TRACE("threads " + std::to_string(threads) + " " + attn_case_name(c));
+      AttnOperands a = attn_operands(c, true);
+      k::AttnDesc& d = a.d;
+      const int64_t hd = a.hd;
+      const float *q = a.q(), *kk = a.kk(), *v = a.v();
       // item 0: some keys masked; item 1: all masked (o = 0, or the zero key's o = 0)
       std::vector<int32_t> valid(size_t(c.B), 0);
       valid[0] = int32_t(std::max<int64_t>(1, c.Nk - 3));
@@ -853,10 +836,7 @@ TEST(Microkernels, MatmulNamesTheKernelItRuns) {
     k::set_isa(is);
     k::set_amx(false);
     auto W = random_floats(8 * 16, 1);
-    k::MatmulDesc d;
-    d.max_M = 4;
-    d.K = 16;
-    d.N = 8;
+    k::MatmulDesc d = k::matmul_desc(4, 16, 8);
     k::Matmul f32(d, W.data(), nullptr);
     EXPECT_EQ(std::string(f32.impl_name()), std::string("tmo:") + kd::kernels(is).f32_gemm.name);
     EXPECT_EQ(std::string(f32.impl_name()).find("bf16"), std::string::npos);
