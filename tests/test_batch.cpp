@@ -308,8 +308,8 @@ Job small_job() {
       "p", kD);
   j.shards = 3;
   j.seed = 18446744073709551615ull;
-  j.steps = 10;
-  j.cfg = 2.25;
+  j.sampling.steps = 10;
+  j.sampling.cfg = 2.25;
   j.formats = {"npy", "joints"};
   j.model = "tiny-transformer, 123 bytes";
   return j;
@@ -329,9 +329,9 @@ TEST(Job, RoundTripAndDifferences) {
   };
   changed([](Job& k) { k.shards = 1; }, "started as 3 shards .* pass --shard i/3");
   changed([](Job& k) { k.seed = 1; }, "--seed 18446744073709551615 and this run has 1");
-  changed([](Job& k) { k.steps = 50; }, "--steps 10 and this run has 50");
-  changed([](Job& k) { k.cfg = 3.5; }, "--cfg 2.25 and this run has 3.5");
-  changed([](Job& k) { k.precision = "bf16"; }, "--precision fp32");
+  changed([](Job& k) { k.sampling.steps = 50; }, "--steps 10 and this run has 50");
+  changed([](Job& k) { k.sampling.cfg = 3.5; }, "--cfg 2.25 and this run has 3.5");
+  changed([](Job& k) { k.sampling.precision = "bf16"; }, "--precision fp32");
   changed([](Job& k) { k.formats = {"npy"}; }, "--formats npy,joints and this run has npy");
   changed([](Job& k) { k.foot_lock = true; }, "--foot-lock off and this run has on");
   changed([](Job& k) { k.template_lengths = true; }, "--template-lengths off");
@@ -390,7 +390,7 @@ TEST(Manifest, RecordsRoundTripAndTornLines) {
   EXPECT_EQ(back.files[1].sha256, r.files[1].sha256);
   EXPECT_EQ(record_json(back), line);
   Record other = back;
-  other.steps = 11;
+  other.sampling.steps = 11;
   EXPECT_FALSE(same_sample(other, r));
 
   ManifestText m = parse_manifest(line + "\n" + line + "\n" + line.substr(0, 40), "m");

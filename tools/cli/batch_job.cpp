@@ -276,16 +276,43 @@ std::vector<std::string> output_names(int64_t k, const std::string& format) {
   throw Error("unknown output format '" + format + "'");
 }
 
+void put_sampling(nlohmann::ordered_json& o, const Sampling& s) {
+  o["sampler"] = s.sampler;
+  o["steps"] = s.steps;
+  o["cfg"] = s.cfg;
+  o["precision"] = s.precision;
+}
+
+bool parse_seed(const std::string& s, uint64_t& seed) {
+  if (s.empty() || s.size() > 20 || s.find_first_not_of("0123456789") != std::string::npos)
+    return false;
+  errno = 0;
+  seed = std::strtoull(s.c_str(), nullptr, 10);
+  return errno != ERANGE;
+}
+
+namespace {
+std::string made_with(const std::string& what, const std::string& x, const std::string& y) {
+  return "it was made with " + what + " " + x + " and this run has " + y;
+}
+}  // namespace
+
+std::string sampling_difference(const Sampling& a, const Sampling& b) {
+  const auto diff = made_with;
+  if (a.sampler != b.sampler) return diff("--sampler", a.sampler, b.sampler);
+  if (a.steps != b.steps) return diff("--steps", std::to_string(a.steps), std::to_string(b.steps));
+  if (json(a.cfg) != json(b.cfg)) return diff("--cfg", json(a.cfg).dump(), json(b.cfg).dump());
+  if (a.precision != b.precision) return diff("--precision", a.precision, b.precision);
+  return "";
+}
+
 std::string job_json(const Job& j) {
   nlohmann::ordered_json o;
   o["format"] = "timotion-batch-job";
   o["version"] = 1;
   o["shards"] = j.shards;
   o["seed"] = std::to_string(j.seed);
-  o["sampler"] = j.sampler;
-  o["steps"] = j.steps;
-  o["cfg"] = j.cfg;
-  o["precision"] = j.precision;
+  put_sampling(o, j.sampling);
   o["formats"] = j.formats;
   o["foot_lock"] = j.foot_lock;
   o["template_lengths"] = j.template_lengths;
@@ -332,16 +359,11 @@ Job parse_job(std::string_view text, const std::string& name) {
       !o.contains("prompts") || !o["prompts"].is_array())
     throw bad("fields");
   j.shards = integer(o["shards"], "shards", 1, 100000);
-  const std::string seed = str("seed");
-  if (seed.empty() || seed.size() > 20 || seed.find_first_not_of("0123456789") != std::string::npos)
-    throw bad("seed");
-  errno = 0;
-  j.seed = std::strtoull(seed.c_str(), nullptr, 10);
-  if (errno == ERANGE) throw bad("seed");
-  j.sampler = str("sampler");
-  j.steps = integer(o["steps"], "steps", 1, tmo::kTrainSteps);
-  j.cfg = o["cfg"].get<double>();
-  j.precision = str("precision");
+  if (!parse_seed(str("seed"), j.seed)) throw bad("seed");
+  j.sampling.sampler = str("sampler");
+  j.sampling.steps = integer(o["steps"], "steps", 1, tmo::kTrainSteps);
+  j.sampling.cfg = o["cfg"].get<double>();
+  j.sampling.precision = str("precision");
   j.model = str("model");
   const std::vector<std::string>& known = output_formats();
   size_t next = 0;  // the canonical order, each at most once
@@ -379,19 +401,13 @@ Job parse_job(std::string_view text, const std::string& name) {
 }
 
 std::string job_difference(const Job& a, const Job& b) {
-  auto num = [](double v) { return json(v).dump(); };
   if (a.shards != b.shards)
     return "it was started as " + std::to_string(a.shards) + " shards and this run is one of " +
            std::to_string(b.shards) + " (a resubmitted part of a Slurm array? pass --shard i/" +
            std::to_string(a.shards) + ")";
-  auto diff = [](const std::string& what, const std::string& x, const std::string& y) {
-    return "it was made with " + what + " " + x + " and this run has " + y;
-  };
+  const auto diff = made_with;
   if (a.seed != b.seed) return diff("--seed", std::to_string(a.seed), std::to_string(b.seed));
-  if (a.sampler != b.sampler) return diff("--sampler", a.sampler, b.sampler);
-  if (a.steps != b.steps) return diff("--steps", std::to_string(a.steps), std::to_string(b.steps));
-  if (json(a.cfg) != json(b.cfg)) return diff("--cfg", num(a.cfg), num(b.cfg));
-  if (a.precision != b.precision) return diff("--precision", a.precision, b.precision);
+  if (std::string d = sampling_difference(a.sampling, b.sampling); !d.empty()) return d;
   auto list = [](const std::vector<std::string>& v) {
     std::string s;
     for (const std::string& f : v) s += (s.empty() ? "" : ",") + f;

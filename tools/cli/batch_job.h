@@ -8,6 +8,8 @@
 #include <string_view>
 #include <vector>
 
+#include <nlohmann/json_fwd.hpp>
+
 #include "diffusion/limits.h"
 
 namespace tmo::cli::batch {
@@ -88,6 +90,22 @@ const std::vector<std::string>& output_formats();  // npy, joints, bvh, smpl
 // "<k>.p1.npz" and "<k>.p2.npz" (SMPL-H parameters per person). All start with "<k>.".
 std::vector<std::string> output_names(int64_t k, const std::string& format);
 
+// How a job's samples are drawn: job.json and every manifest record state it.
+struct Sampling {
+  std::string sampler = "ddim";
+  int64_t steps = 50;
+  double cfg = 3.5;
+  std::string precision = "fp32";
+};
+// A seed as job.json and the manifest write it (a uint64 does not survive a JSON double): 1 to
+// 20 decimal digits, at most 2^64 - 1. False when `s` is not one.
+bool parse_seed(const std::string& s, uint64_t& seed);
+// Adds "sampler", "steps", "cfg", "precision" to a JSON object, in that order.
+void put_sampling(nlohmann::ordered_json& o, const Sampling& s);
+// "it was made with --steps 10 and this run has 50" for the first setting that differs ("" when
+// none does); cfg compares as written (JSON).
+std::string sampling_difference(const Sampling& made, const Sampling& now);
+
 // The job as D/job.json records it: the prompts and everything that changes a sample's bytes,
 // and the shard count (a folder is filled by one sharding, so that no sample is made twice).
 // The network batch size and the thread count are not part of it: they change no byte.
@@ -95,10 +113,7 @@ struct Job {
   std::vector<Prompt> prompts;
   int64_t shards = 1;
   uint64_t seed = 0;
-  std::string sampler = "ddim";
-  int64_t steps = 50;
-  double cfg = 3.5;
-  std::string precision = "fp32";
+  Sampling sampling;
   std::vector<std::string> formats;                  // of output_formats(), in its order
   bool foot_lock = false, template_lengths = false;  // the bvh / smpl exporters' options
   std::string model;  // what identifies the model (source, size, config hash)

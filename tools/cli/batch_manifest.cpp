@@ -82,10 +82,7 @@ std::string record_json(const Record& r) {
   o["seed"] = std::to_string(r.seed);
   o["frames"] = r.frames;
   o["text"] = r.text;
-  o["sampler"] = r.sampler;
-  o["steps"] = r.steps;
-  o["cfg"] = r.cfg;
-  o["precision"] = r.precision;
+  put_sampling(o, r.sampling);
   o["files"] = nlohmann::ordered_json::array();
   for (const OutFile& f : r.files) {
     nlohmann::ordered_json e;
@@ -127,17 +124,12 @@ Record parse_record(std::string_view line, const std::string& where) {
   r.id = str("id");
   r.text = str("text");
   r.k = integer("k", 0, int64_t(1) << 40);
-  const std::string seed = str("seed");
-  if (seed.empty() || seed.size() > 20 || seed.find_first_not_of("0123456789") != std::string::npos)
-    throw bad("seed");
-  errno = 0;
-  r.seed = std::strtoull(seed.c_str(), nullptr, 10);
-  if (errno == ERANGE) throw bad("seed");
+  if (!parse_seed(str("seed"), r.seed)) throw bad("seed");
   r.frames = integer("frames", 1, 1 << 20);
-  r.sampler = str("sampler");
-  r.steps = integer("steps", 1, 1 << 20);
-  r.cfg = number("cfg");
-  r.precision = str("precision");
+  r.sampling.sampler = str("sampler");
+  r.sampling.steps = integer("steps", 1, 1 << 20);
+  r.sampling.cfg = number("cfg");
+  r.sampling.precision = str("precision");
   r.seconds = number("seconds");
   if (!j.contains("files") || !j["files"].is_array() || j["files"].empty() ||
       j["files"].size() > 16)
@@ -160,10 +152,7 @@ Record expected_record(const Job& job, const Prompt& p, int64_t k) {
   r.k = k;
   r.seed = sample_seed(job.seed, p.id, k);
   r.frames = p.frames;
-  r.sampler = job.sampler;
-  r.steps = job.steps;
-  r.cfg = job.cfg;
-  r.precision = job.precision;
+  r.sampling = job.sampling;
   for (const std::string& f : job.formats)
     for (const std::string& n : output_names(k, f)) r.files.push_back({p.id + "/" + n, ""});
   return r;
@@ -171,8 +160,7 @@ Record expected_record(const Job& job, const Prompt& p, int64_t k) {
 
 bool same_sample(const Record& a, const Record& b) {
   if (a.id != b.id || a.text != b.text || a.k != b.k || a.seed != b.seed || a.frames != b.frames ||
-      a.sampler != b.sampler || a.steps != b.steps || json(a.cfg) != json(b.cfg) ||
-      a.precision != b.precision || a.files.size() != b.files.size())
+      !sampling_difference(a.sampling, b.sampling).empty() || a.files.size() != b.files.size())
     return false;
   for (size_t i = 0; i < a.files.size(); ++i)
     if (a.files[i].path != b.files[i].path) return false;

@@ -29,10 +29,7 @@ struct Record {
   int64_t k = 0;
   uint64_t seed = 0;  // written as a decimal string: a uint64 does not survive a double
   int64_t frames = 0;
-  std::string sampler;
-  int64_t steps = 0;
-  double cfg = 0;
-  std::string precision;
+  Sampling sampling;
   std::vector<OutFile> files;
   double seconds = 0;  // wall time of its network batch divided by the samples in it
 };

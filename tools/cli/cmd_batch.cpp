@@ -200,11 +200,11 @@ void run_batch(const BatchArgs& a) {
     if (p.frames < 0) p.frames = c.default_frames;
   job.shards = shard.n;
   job.seed = a.seed;
-  job.sampler = diff::sampler_name(kind);
-  job.steps = a.steps_opt->count() ? a.steps : c.default_steps;
-  check_sampler_args(job.sampler, int(job.steps), nullptr, 0.0);
-  job.cfg = a.cfg_opt->count() ? a.cfg : c.default_cfg;
-  job.precision = a.precision == "f32" ? "fp32" : a.precision;
+  job.sampling.sampler = diff::sampler_name(kind);
+  job.sampling.steps = a.steps_opt->count() ? a.steps : c.default_steps;
+  check_sampler_args(job.sampling.sampler, int(job.sampling.steps), nullptr, 0.0);
+  job.sampling.cfg = a.cfg_opt->count() ? a.cfg : c.default_cfg;
+  job.sampling.precision = a.precision == "f32" ? "fp32" : a.precision;
   job.formats = formats;
   job.foot_lock = a.foot_lock;
   job.template_lengths = a.template_lengths;
@@ -273,8 +273,8 @@ void run_batch(const BatchArgs& a) {
                dropped
                    ? (", " + std::to_string(dropped) + " unverified manifest lines dropped").c_str()
                    : "",
-               job.sampler.c_str(), (long long)job.steps, job.cfg, job.precision.c_str(),
-               (long long)a.batch);
+               job.sampling.sampler.c_str(), (long long)job.sampling.steps, job.sampling.cfg,
+               job.sampling.precision.c_str(), (long long)a.batch);
   if (removed)
     std::fprintf(stderr, "batch: removed %lld temporary files of a cut-off run\n",
                  (long long)removed);
@@ -292,10 +292,10 @@ void run_batch(const BatchArgs& a) {
   int64_t Tmax = 0;
   for (size_t i : todo) Tmax = std::max(Tmax, job.prompts[size_t(items[i].prompt)].frames);
   GenSettings gs;
-  gs.sampler = job.sampler;
-  gs.steps = int(job.steps);
-  gs.cfg = job.cfg;
-  gs.precision = job.precision;
+  gs.sampler = job.sampling.sampler;
+  gs.steps = int(job.sampling.steps);
+  gs.cfg = job.sampling.cfg;
+  gs.precision = job.sampling.precision;
   gs.joints = std::find(formats.begin(), formats.end(), "joints") != formats.end();
   const int64_t B = std::min<int64_t>(a.batch, int64_t(todo.size()));
   BatchGenerator gen(m, B, Tmax, gs);
