@@ -30,7 +30,7 @@ class TextEncoder {
   std::shared_ptr<const ModelFile> model_;
   Tokenizer tok_;
   int64_t max_batch_, ctx_, width_;
-  g::TId ids_in_ = -1, out_ = -1;
+  g::TId out_ = -1;
   std::unique_ptr<g::Program> prog_;
 };
 
