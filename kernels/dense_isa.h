@@ -34,6 +34,9 @@ using AttnFn = void (*)(const AttnDesc& d, const float* q, const float* k, const
 void f32_gemm_1x1_scalar(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
 void f32_gemm_6x2v_avx2(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
 void f32_gemm_6x4v_avx512(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
+// The same with K in chunks of 128 panel rows (gemm_impl.h): the same bits.
+void f32_gemm_6x2v_kc128_avx2(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
+void f32_gemm_6x4v_kc128_avx512(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
 // AVX512-BF16 dot products (vdpbf16ps) on the bf16 panels.
 void bf16_gemm_6x4v_avx512bf16(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, int64_t p1);
 // AMX tiles (gemm_bf16.amx.cpp): Kp a multiple of 32, m0 a multiple of 16, Xb readable for

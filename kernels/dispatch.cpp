@@ -32,11 +32,13 @@ KernelTable make_table(Isa isa) {
       break;
     case Isa::avx2:
       t.f32_gemm = TMO_KERNEL(f32_gemm_6x2v_avx2);
+      t.f32_gemm_kc = TMO_KERNEL(f32_gemm_6x2v_kc128_avx2);
       t.f32_attention = TMO_KERNEL(f32_attention_6x2v_avx2);
       TMO_FILL_COMMON(t, avx2, avx2)
       break;
     case Isa::avx512:
       t.f32_gemm = TMO_KERNEL(f32_gemm_6x4v_avx512);
+      t.f32_gemm_kc = TMO_KERNEL(f32_gemm_6x4v_kc128_avx512);
       t.f32_attention = TMO_KERNEL(f32_attention_6x4v_avx512);
       TMO_FILL_COMMON(t, avx512, avx512)
       if (cpu_has_bf16()) {  // AMX-BF16 implies AVX512-BF16; amx_enabled() decides per use

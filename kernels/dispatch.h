@@ -21,7 +21,8 @@ struct AttnKernel {
 struct KernelTable {
   Isa isa = Isa::scalar;
   // Matrix product on packed panels (dense_isa.h).
-  GemmKernel f32_gemm;
+  GemmKernel f32_gemm;       // whole K per tile
+  GemmKernel f32_gemm_kc;    // K in chunks; null where there is none (scalar)
   GemmKernel bf16_gemm;      // AVX512-BF16; null where the CPU lacks it (bf16 then emulated)
   GemmKernel bf16_gemm_amx;  // AMX tiles; null off AVX512-BF16; used only when amx_enabled()
   decltype(&f32_to_bf16_rows_avx512bf16) f32_to_bf16_rows = nullptr;  // set with bf16_gemm

@@ -78,15 +78,36 @@ struct Tile {
 };
 
 // Rows [m0, m1) x panels [p0, p1) of Y = act(X W^T + bias) + R on f32 panels
-// Wp[p][k][kPanel]. A task runs its panels one by one and, for each, its rows in blocks of
-// kMb; a block goes over K in chunks of kKc rows of the panel (kKc x 64 floats = 32 KiB,
-// which stays in L1 while every MR-row tile of the block reads it). Between chunks the
-// accumulators wait in acc (kMb x 64 floats on the stack); the epilogue runs after the last.
+// Wp[p][k][kPanel], in one of two K blockings (the sums are in the same order in both, so
+// their results are the same bits; which is faster depends on the CPU: gemm_k_chunks()):
+// - KC = 0, whole K: a task runs its panels one by one (the panel, K x 64 floats, stays in
+//   L2) and for each, every MR-row tile over the whole K (accumulators stay in registers).
+// - KC > 0: for each panel, its rows in blocks of kMb; a block goes over K in chunks of KC
+//   rows of the panel (128 x 64 floats = 32 KiB, which stays in L1 while every MR-row tile
+//   of the block reads it). Between chunks the accumulators wait in acc (kMb x 64 floats on
+//   the stack); the epilogue runs after the last chunk.
 constexpr int64_t kKc = 128, kMb = 48;
-template <class A, int MR, int NV>
+template <class A, int MR, int NV, int64_t KC>
 void gemm_f32_panel_rows(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p) {
   constexpr int64_t cols = int64_t(NV) * Tile<A, MR, NV>::W;  // columns one tile covers
   const float* panel = static_cast<const float*>(g.Wp) + p * g.K * kPanel;
+  if constexpr (KC == 0) {
+    for (int64_t c0 = 0; c0 < kPanel; c0 += cols) {
+      const int64_t n0 = p * kPanel + c0;
+      if (n0 >= g.N) break;
+      const int64_t ncols = g.N - n0 < cols ? g.N - n0 : cols;
+      auto tile = [&](auto rows, int64_t m) {
+        Tile<A, decltype(rows)::value, NV> t;
+        t.mul(g.K, g.X + m * g.ldx, g.ldx, panel + c0, kPanel);
+        t.store(g.Y + m * g.ldy + n0, g.ldy, ncols, g.bias + n0, g.act,
+                g.R ? g.R + m * g.ldr + n0 : nullptr, g.ldr);
+      };
+      int64_t m = m0;
+      for (; m + MR <= m1; m += MR) tile(std::integral_constant<int, MR>(), m);
+      for (; m < m1; ++m) tile(std::integral_constant<int, 1>(), m);  // leftover rows
+    }
+    return;
+  }
   alignas(64) float acc[kMb * cols];
   // one tile of R rows at m: acc (+)= X[m.., kb..kb+kn) panel[kb.., c0..]; epilogue if last
   auto tile = [&](auto rows, int64_t m, int64_t c0, int64_t n0, int64_t ncols, int64_t mb,
@@ -113,8 +134,8 @@ void gemm_f32_panel_rows(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p) {
     const int64_t ncols = g.N - n0 < cols ? g.N - n0 : cols;
     for (int64_t mb = m0; mb < m1; mb += kMb) {
       const int64_t me = m1 - mb < kMb ? m1 : mb + kMb;
-      for (int64_t kb = 0; kb < g.K; kb += kKc) {
-        const int64_t kn = g.K - kb < kKc ? g.K - kb : kKc;
+      for (int64_t kb = 0; kb < g.K; kb += KC) {
+        const int64_t kn = g.K - kb < KC ? g.K - kb : KC;
         int64_t m = mb;
         for (; m + MR <= me; m += MR)
           tile(std::integral_constant<int, MR>(), m, c0, n0, ncols, mb, kb, kn);

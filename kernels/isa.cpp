@@ -69,6 +69,31 @@ std::atomic<bool>& amx_allowed() {
 }
 }  // namespace
 void set_amx(bool on) { amx_allowed().store(on); }
+
+bool gemm_k_chunks_default() {
+  static const bool b = [] {
+    if (const char* e = std::getenv("TIMOTION_GEMM_KC")) {
+      if (std::strcmp(e, "0") == 0) return false;
+      if (std::strcmp(e, "128") == 0) return true;
+    }
+    unsigned a = 0, vb = 0, vc = 0, vd = 0;  // vendor: EBX EDX ECX of leaf 0
+    if (!__get_cpuid(0, &a, &vb, &vc, &vd)) return false;
+    char v[13] = {};
+    std::memcpy(v, &vb, 4);
+    std::memcpy(v + 4, &vd, 4);
+    std::memcpy(v + 8, &vc, 4);
+    return std::strcmp(v, "GenuineIntel") == 0 && best_isa() == Isa::avx512;
+  }();
+  return b;
+}
+namespace {
+std::atomic<bool>& k_chunks() {
+  static std::atomic<bool> v{gemm_k_chunks_default()};
+  return v;
+}
+}  // namespace
+void set_gemm_k_chunks(bool on) { k_chunks().store(on); }
+bool gemm_k_chunks() { return k_chunks().load(); }
 bool amx_enabled() { return amx_allowed().load() && cpu_has_amx(); }
 
 const char* isa_name(Isa i) {

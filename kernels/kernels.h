@@ -32,6 +32,14 @@ bool cpu_has_amx();     // AMX-BF16 tiles usable (CPUID, XCR0 and Linux's permis
 void set_amx(bool on);  // allow AMX in bf16 Matmuls created afterwards and bf16 attention calls
                         // (default: yes, unless the environment has TIMOTION_AMX=0)
 bool amx_enabled();     // cpu_has_amx() and allowed
+// The f32 products' K blocking, for Matmuls created afterwards: whole K per register tile, or K
+// in chunks of 128 panel rows kept in L1 (the same bits either way). The default is the CPU's,
+// by measurement: chunks on Intel (+3-7 % on Sapphire Rapids), whole K elsewhere (chunks were
+// 3-8 % slower on AMD Zen 5; AVX2-only CPUs unmeasured, so the original whole-K kernel).
+// TIMOTION_GEMM_KC=0 or =128 in the environment overrides the default.
+bool gemm_k_chunks_default();
+void set_gemm_k_chunks(bool on);
+bool gemm_k_chunks();
 const char* isa_name(Isa isa);
 // The float32 FMA peak of `threads` threads in FLOP/s, measured now (best of a few ~10 ms
 // runs of independent AVX-512 FMAs); 0 without AVX-512. fma_loop: one thread's loop, iters x

@@ -149,7 +149,7 @@ Matmul::Matmul(const MatmulDesc& desc, std::shared_ptr<const PackedWeights> pack
     I.kernel = amx ? t.bf16_gemm_amx : t.bf16_gemm;
     I.to_bf16 = t.f32_to_bf16_rows;
   } else {
-    I.kernel = t.f32_gemm;
+    I.kernel = gemm_k_chunks() && t.f32_gemm_kc.run ? t.f32_gemm_kc : t.f32_gemm;
   }
   I.name = std::string("tmo:") + I.kernel.name;
   if (I.mode == Mode::bf16_emulated) {

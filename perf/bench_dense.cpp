@@ -29,15 +29,19 @@ std::vector<float> rnd(size_t n, uint32_t seed) {
   return v;
 }
 
+// k_chunks: -1 the CPU's K blocking (k::gemm_k_chunks_default), 0 whole K, 1 K in chunks.
 template <class MM>
-void matmul(benchmark::State& st, k::WType wt) {
+void matmul(benchmark::State& st, k::WType wt, int k_chunks = -1) {
   set_threads();
+  const bool saved = k::gemm_k_chunks();
+  if (k_chunks >= 0) k::set_gemm_k_chunks(k_chunks == 1);
   const int64_t M = st.range(0), K = st.range(1), N = st.range(2);
   auto W = rnd(size_t(N * K), 1), X = rnd(size_t(M * K), 2), b = rnd(size_t(N), 3);
   std::vector<float> Y(size_t(M * N));
   k::MatmulDesc d = k::matmul_desc(M, K, N, wt);
   d.bias = true;
   MM mm(d, W.data(), b.data());
+  k::set_gemm_k_chunks(saved);
   st.SetLabel(mm.impl_name());
   time_loop(st, [&] { mm.run(X.data(), Y.data(), M); });
   report_rate(st, "FLOP/s", 2.0 * M * K * N);
@@ -46,6 +50,10 @@ void matmul(benchmark::State& st, k::WType wt) {
 void matmul_f32(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::f32); }
 void matmul_bf16(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::bf16); }
 void matmul_onednn_f32(benchmark::State& st) { matmul<k::OnednnMatmul>(st, k::WType::f32); }
+// Both K blockings of the f32 kernel, whichever the CPU's default is: the measurement that
+// chooses it (k::gemm_k_chunks_default).
+void matmul_f32_wholek(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::f32, 0); }
+void matmul_f32_kc128(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::f32, 1); }
 void matmul_onednn_bf16(benchmark::State& st) { matmul<k::OnednnMatmul>(st, k::WType::bf16); }
 // Names: matmul_f32/M/K/N, e.g. matmul_f32/840/1024/3072 (QKV with CFG batch 2).
 #define TMO_MM_ARGS             \
@@ -60,6 +68,8 @@ void matmul_onednn_bf16(benchmark::State& st) { matmul<k::OnednnMatmul>(st, k::W
 BENCHMARK(matmul_f32)->TMO_MM_ARGS;
 BENCHMARK(matmul_bf16)->TMO_MM_ARGS;
 BENCHMARK(matmul_onednn_f32)->TMO_MM_ARGS;
+BENCHMARK(matmul_f32_wholek)->Args({840, 1024, 3072})->Args({840, 2048, 1024})->UseRealTime();
+BENCHMARK(matmul_f32_kc128)->Args({840, 1024, 3072})->Args({840, 2048, 1024})->UseRealTime();
 BENCHMARK(matmul_onednn_bf16)->TMO_MM_ARGS;
 
 // Attention on slices of a fused QKV buffer, zero_attn, key padding (every key valid: the

@@ -6,7 +6,14 @@ largest difference.
 
 usage: /usr/bin/python3 perf/compare_pytorch.py --model transformer|intergen|rwkv|mamba
        [--frames 210] [--steps 50] [--cfg 3.5] [--threads 2] [--seed 0] [--batch 1]
-       [--work DIR] [--timotion build/bin/timotion] [--no-cpp]
+       [--work DIR] [--timotion build/bin/timotion] [--no-cpp] [--official-seconds S]
+
+The PyTorch side is this project's reference (tools/reference/), not the official code: on the
+2-core AMD EPYC it ran slower than the official code (69.1 s against 54.4-60.4 s per TIMotion
+sample), so its ratio overstates the engine's gain. --official-seconds S gives the official
+code's seconds per sample, measured on the same machine in the same session (the official
+repository's own sampling, same sizes, T, steps, CFG and threads): the ratio against it is then
+printed too, as `speedup official/timotion`, and is the one to quote.
 
 The C++ half: writes an official-layout Lightning checkpoint (work/model.ckpt), converts it with
 tools/convert_checkpoint.py if present, saves noise.npy / cond.npy and runs
@@ -121,7 +128,11 @@ def main():
     ap.add_argument("--no-cpp", action="store_true")
     ap.add_argument("--precision", default="fp32", choices=["fp32", "bf16"], help="timotion's matrix products")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--official-seconds", type=float,
+                    help="the official code's seconds per sample, measured in this session: the ratio against it is reported too")
     a = ap.parse_args()
+    if a.official_seconds is not None and not a.official_seconds > 0:
+        ap.error("--official-seconds must be a positive number of seconds")
     if any(v in os.environ for v in OPENBLAS_VARS):
         # the baseline was measured with both unset, for this command alone
         env = {k: v for k, v in os.environ.items() if k not in OPENBLAS_VARS}
@@ -162,7 +173,12 @@ def main():
                        max_abs_diff=diff, max_rel_diff=rel)
             print(f"timotion {a.model}: {sec_cpp:.2f} s per sample ({a.precision}; {wall_cpp:.2f} s wall "
                   f"with process start, model load and text encoding)")
-            print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x; max |diff| {diff:.3e} (relative {rel:.3e})")
+            print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x (baseline: this project's reference); "
+                  f"max |diff| {diff:.3e} (relative {rel:.3e})")
+            if a.official_seconds:
+                res.update(seconds_official=a.official_seconds, ratio_official=a.official_seconds / sec_cpp)
+                print(f"speedup official/timotion {a.official_seconds / sec_cpp:.2f}x (baseline: the official code, "
+                      f"{a.official_seconds:.2f} s per sample as given)")
     if a.json:
         print(json.dumps(res))
 

@@ -810,6 +810,22 @@ TEST(Microkernels, F32GemmOfEveryPathAtKChunkBoundaries) {
     EXPECT_EQ(std::string(kern.name).rfind("f32_gemm_", 0), 0u) << kern.name;
     EXPECT_NE(std::string(kern.name).find(k::isa_name(is)), std::string::npos) << kern.name;
     check_gemm_kernel(kern, false, 1);
+    // the K-chunked variant (none on the scalar path): correct, and the same bits, since it
+    // sums in the same order
+    const kd::GemmKernel& kc = kd::kernels(is).f32_gemm_kc;
+    if (is == k::Isa::scalar) {
+      EXPECT_EQ(kc.run, nullptr);
+      continue;
+    }
+    EXPECT_NE(std::string(kc.name).find("_kc128_"), std::string::npos) << kc.name;
+    check_gemm_kernel(kc, false, 1);
+    for (const GemmCase& c : kGemmCases)
+      for (int64_t K : kChunkKs) {
+        std::vector<float> r1, r2;
+        EXPECT_EQ(run_gemm_kernel(kern, false, 1, c, K, r1),
+                  run_gemm_kernel(kc, false, 1, c, K, r2))
+            << kc.name << " M " << c.M << " N " << c.N << " K " << K;
+      }
   }
 }
 
@@ -831,17 +847,25 @@ TEST(Microkernels, Bf16GemmAmx) {
 TEST(Microkernels, MatmulNamesTheKernelItRuns) {
   const k::Isa saved = k::isa();
   const bool saved_amx = k::amx_enabled();
+  const bool saved_kc = k::gemm_k_chunks();
   for (k::Isa is : {k::Isa::scalar, k::Isa::avx2, k::Isa::avx512}) {
     if (int(is) > int(k::best_isa())) continue;
     k::set_isa(is);
     k::set_amx(false);
     auto W = random_floats(8 * 16, 1);
     k::MatmulDesc d = k::matmul_desc(4, 16, 8);
-    k::Matmul f32(d, W.data(), nullptr);
-    EXPECT_EQ(std::string(f32.impl_name()), std::string("tmo:") + kd::kernels(is).f32_gemm.name);
-    EXPECT_EQ(std::string(f32.impl_name()).find("bf16"), std::string::npos);
+    for (bool chunks : {false, true}) {  // the K blocking chosen when the Matmul is made
+      k::set_gemm_k_chunks(chunks);
+      k::Matmul f32(d, W.data(), nullptr);
+      const kd::GemmKernel& want =
+          chunks && is != k::Isa::scalar ? kd::kernels(is).f32_gemm_kc : kd::kernels(is).f32_gemm;
+      EXPECT_EQ(std::string(f32.impl_name()), std::string("tmo:") + want.name);
+      EXPECT_EQ(std::string(f32.impl_name()).find("bf16"), std::string::npos);
+    }
+    k::set_gemm_k_chunks(false);  // emulated bf16 runs the f32 kernel: here its whole-K form
     d.wtype = k::WType::bf16;
     k::Matmul b(d, W.data(), nullptr);
+    k::set_gemm_k_chunks(saved_kc);
     const std::string bn = b.impl_name();
     EXPECT_NE(bn.find("bf16"), std::string::npos) << bn;
     EXPECT_EQ(bn,
