@@ -16,7 +16,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const std::string again = tmo::config_to_json(c);
     if (tmo::config_to_json(tmo::config_from_json(again, "again")) != again) std::abort();
     if (!(c.default_cfg >= 0 && c.default_cfg <= tmo::kMaxCfg)) std::abort();
-    if (c.max_len < c.train_steps || c.default_frames > c.max_len) std::abort();
+    // a generator's timestep embedding has a row per training step; the evaluator has no
+    // diffusion, so its train_steps bounds only default_steps
+    if (c.arch != tmo::Arch::evaluator && c.max_len < c.train_steps) std::abort();
+    if (c.default_frames > c.max_len || c.default_steps > c.train_steps) std::abort();
   } catch (const tmo::Error&) {
   }
   return 0;
