@@ -20,6 +20,12 @@ namespace {
 
 #define TMO_KERNEL(f) \
   { f, #f }
+// The SIMD paths: the f32 product (whole K and K in chunks) and attention on TILE, and the rest.
+#define TMO_FILL_SIMD(t, TILE, S)                           \
+  t.f32_gemm = TMO_KERNEL(f32_gemm_##TILE##_##S);           \
+  t.f32_gemm_kc = TMO_KERNEL(f32_gemm_##TILE##_kc128_##S);  \
+  t.f32_attention = TMO_KERNEL(f32_attention_##TILE##_##S); \
+  TMO_FILL_COMMON(t, S, S)
 
 KernelTable make_table(Isa isa) {
   KernelTable t;
@@ -31,16 +37,10 @@ KernelTable make_table(Isa isa) {
       TMO_FILL_COMMON(t, scalar, sse2)
       break;
     case Isa::avx2:
-      t.f32_gemm = TMO_KERNEL(f32_gemm_6x2v_avx2);
-      t.f32_gemm_kc = TMO_KERNEL(f32_gemm_6x2v_kc128_avx2);
-      t.f32_attention = TMO_KERNEL(f32_attention_6x2v_avx2);
-      TMO_FILL_COMMON(t, avx2, avx2)
+      TMO_FILL_SIMD(t, 6x2v, avx2)
       break;
     case Isa::avx512:
-      t.f32_gemm = TMO_KERNEL(f32_gemm_6x4v_avx512);
-      t.f32_gemm_kc = TMO_KERNEL(f32_gemm_6x4v_kc128_avx512);
-      t.f32_attention = TMO_KERNEL(f32_attention_6x4v_avx512);
-      TMO_FILL_COMMON(t, avx512, avx512)
+      TMO_FILL_SIMD(t, 6x4v, avx512)
       if (cpu_has_bf16()) {  // AMX-BF16 implies AVX512-BF16; amx_enabled() decides per use
         t.bf16_gemm = TMO_KERNEL(bf16_gemm_6x4v_avx512bf16);
         t.f32_to_bf16_rows = f32_to_bf16_rows_avx512bf16;
@@ -51,6 +51,7 @@ KernelTable make_table(Isa isa) {
   }
   return t;
 }
+#undef TMO_FILL_SIMD
 #undef TMO_KERNEL
 #undef TMO_FILL_COMMON
 }  // namespace
