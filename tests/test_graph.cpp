@@ -6,6 +6,7 @@
 
 #include "graph/graph.h"
 #include "kernels/error.h"
+#include "support/ref_dense.h"
 #include "support/support.h"
 #include "tools/cli/alloc_count.h"
 
@@ -13,12 +14,9 @@ using namespace tmo;
 
 namespace {
 
+// U(-scale, scale): support's generator (the same draws as before it moved there)
 std::vector<float> rnd(size_t n, uint32_t seed, float scale = 1.0f) {
-  std::mt19937 g(seed);
-  std::uniform_real_distribution<float> u(-scale, scale);
-  std::vector<float> v(n);
-  for (auto& x : v) x = u(g);
-  return v;
+  return tmo::test::random_floats(n, seed, -scale, scale);
 }
 
 // Eager references, plain loops in double.

@@ -14,6 +14,7 @@
 #include "kernels/kernels.h"
 #include "kernels/seq_math.h"  // the private vector exp, tested on its own at the end
 #include "support/each_config.h"
+#include "support/ref_dense.h"
 #include "support/ref_seq.h"
 #include "support/support.h"
 
@@ -22,15 +23,10 @@ using tmo::test::rel_err;
 
 namespace {
 
-std::mt19937& rng() {
-  static std::mt19937 g(1234);
-  return g;
-}
+// support's generator (support/ref_dense.h), a new seed per call
 std::vector<float> rand_vec(size_t n, float lo = -1.f, float hi = 1.f) {
-  std::uniform_real_distribution<float> d(lo, hi);
-  std::vector<float> v(n);
-  for (auto& x : v) x = d(rng());
-  return v;
+  static uint32_t seed = 1234;
+  return tmo::test::random_floats(n, seed++, lo, hi);
 }
 
 // Once per (ISA path the CPU has) x (1, 2 threads): support/each_config.h.
