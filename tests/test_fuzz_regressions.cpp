@@ -5,6 +5,8 @@
 #include <string>
 
 #include "graph/npy.h"
+#include "models/config.h"
+#include "models/synthetic.h"
 
 namespace tmo {
 namespace {
@@ -76,6 +78,26 @@ TEST(FuzzRegressions, NpyHeaderIsReadAsNumPyReadsItOrRefused) {
   EXPECT_EQ(npy_error("{'descr': '<f4', 'fortran_order': False, 'shape': (-2,), }"),
             "a.npy: malformed .npy header: shape holds something other than non-negative "
             "integers");
+}
+
+// fuzz_config: an evaluator config with train_steps 3639 and max_len 2000 tripped the target's
+// own check max_len >= train_steps, a generator's rule (its timestep embedding has a row per
+// training step). The evaluator has no diffusion: it is accepted, and a generator is refused.
+TEST(FuzzRegressions, TrainStepsBindGeneratorsOnly) {
+  ModelConfig e = preset_config("evaluator");
+  e.train_steps = 3639;
+  e.max_len = 2000;
+  EXPECT_NO_THROW(validate_config(e, "evaluator"));
+  EXPECT_EQ(config_to_json(config_from_json(config_to_json(e), "again")), config_to_json(e));
+  ModelConfig g = preset_config("transformer");
+  g.train_steps = 3639;
+  g.max_len = 5000;
+  try {
+    validate_config(g, "transformer");
+    ADD_FAILURE() << "a generator with 3639 training steps was accepted";
+  } catch (const Error& x) {
+    EXPECT_NE(std::string(x.what()).find("train_steps"), std::string::npos) << x.what();
+  }
 }
 
 }  // namespace
