@@ -6,14 +6,17 @@ largest difference.
 
 usage: /usr/bin/python3 perf/compare_pytorch.py --model transformer|intergen|rwkv|mamba
        [--frames 210] [--steps 50] [--cfg 3.5] [--threads 2] [--seed 0] [--batch 1]
-       [--work DIR] [--timotion build/bin/timotion] [--no-cpp] [--official-seconds S]
+       [--work DIR] [--timotion build/bin/timotion] [--no-cpp] [--precision fp32[,bf16]]
+       [--official DIR | --official-seconds S]
 
 The PyTorch side is this project's reference (tools/reference/), not the official code: on the
 2-core AMD EPYC it ran slower than the official code (69.1 s against 54.4-60.4 s per TIMotion
-sample), so its ratio overstates the engine's gain. --official-seconds S gives the official
-code's seconds per sample, measured on the same machine in the same session (the official
-repository's own sampling, same sizes, T, steps, CFG and threads): the ratio against it is then
-printed too, as `speedup official/timotion`, and is the one to quote.
+sample), so its ratio overstates the engine's gain. --official DIR (a checkout of the official
+repository: AIGC-Explorer/TIMotion for transformer, tr3e/InterGen for intergen) times the
+official code itself first, in this run, with perf/time_official.py (same sizes, T, steps, CFG
+and threads); --official-seconds S gives that time instead, measured in the same session. The
+ratio against it is then printed too, as `speedup official/timotion`, and is the one to quote.
+--precision fp32,bf16 runs the C++ half once per precision, after the same PyTorch runs.
 
 The C++ half: writes an official-layout Lightning checkpoint (work/model.ckpt), converts it with
 tools/convert_checkpoint.py if present, saves noise.npy / cond.npy and runs
@@ -126,13 +129,24 @@ def main():
     ap.add_argument("--work", help="folder for the ckpt / model / arrays (default: a temporary one)")
     ap.add_argument("--timotion", help="the C++ executable (default build/bin/timotion)")
     ap.add_argument("--no-cpp", action="store_true")
-    ap.add_argument("--precision", default="fp32", choices=["fp32", "bf16"], help="timotion's matrix products")
+    ap.add_argument("--precision", default="fp32",
+                    help="timotion's matrix products: fp32, bf16, or both as fp32,bf16 (one C++ run each)")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--official-seconds", type=float,
-                    help="the official code's seconds per sample, measured in this session: the ratio against it is reported too")
+    off = ap.add_mutually_exclusive_group()
+    off.add_argument("--official", metavar="DIR",
+                     help="checkout of the official repository: its own sampling is timed first, in this run")
+    off.add_argument("--official-seconds", type=float,
+                     help="the official code's seconds per sample, measured in this session: the ratio against it is reported too")
     a = ap.parse_args()
     if a.official_seconds is not None and not a.official_seconds > 0:
         ap.error("--official-seconds must be a positive number of seconds")
+    precisions = a.precision.split(",")
+    if not precisions or any(p not in ("fp32", "bf16") for p in precisions):
+        ap.error(f"--precision: expected fp32, bf16 or fp32,bf16, got {a.precision!r}")
+    if a.official and a.model not in ("transformer", "intergen"):
+        ap.error("--official: the official code has only the transformer (TIMotion) and intergen models")
+    if a.official and a.batch != 1:
+        ap.error("--official: the official sampling is timed at batch 1")
     if any(v in os.environ for v in OPENBLAS_VARS):
         # the baseline was measured with both unset, for this command alone
         env = {k: v for k, v in os.environ.items() if k not in OPENBLAS_VARS}
@@ -140,6 +154,16 @@ def main():
     blas = blas_in_use()
     if "openblas" not in blas:
         print(f"warning: torch uses {blas}, not OpenBLAS as the baseline did: run tools/install-deps.sh --perf")
+    if a.official:
+        # first, while the machine is as it will be for the others: a subprocess, so that the
+        # official modules never mix with this project's reference in one interpreter
+        cmd = [sys.executable, os.path.join(ROOT, "perf", "time_official.py"), "--official", a.official,
+               "--model", a.model, "--frames", str(a.frames), "--steps", str(a.steps), "--cfg", str(a.cfg),
+               "--threads", str(a.threads), "--seed", str(a.seed), "--json"]
+        r = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
+        if r.returncode != 0:
+            sys.exit(f"compare_pytorch: timing the official code failed ({r.returncode})")
+        a.official_seconds = json.loads(r.stdout.strip().splitlines()[-1])["seconds_official"]
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     model = build_model(a.model, a.seed, a.clip_layers)
@@ -153,7 +177,9 @@ def main():
     res = dict(model=a.model, frames=a.frames, steps=a.steps, threads=a.threads, batch=a.batch,
                params_denoiser=ref.denoiser_parameters(model), seconds_pytorch=sec_ref, cpu_seconds_pytorch=cpu_ref,
                load_average=os.getloadavg()[0], blas=blas, precision=a.precision,
-               openblas_env={v: os.environ.get(v) for v in OPENBLAS_VARS})
+               openblas_env={v: os.environ.get(v) for v in OPENBLAS_VARS}, runs=[])
+    if a.official_seconds:
+        res["seconds_official"] = a.official_seconds
     print(f"pytorch  {a.model}: {sec_ref:.2f} s per sample, {cpu_ref:.2f} s CPU ({res['params_denoiser'] / 1e6:.2f} M "
           f"denoiser parameters, T {a.frames}, ddim{a.steps}, {a.threads} threads, {blas}, load average "
           f"{res['load_average']:.1f})")
@@ -161,24 +187,31 @@ def main():
         work = a.work or tempfile.mkdtemp(prefix="compare_pytorch_")
         os.makedirs(work, exist_ok=True)
         try:
-            out = run_cpp(a, model, noise, cond, work)
+            for prec in precisions:
+                a.precision = prec
+                out = run_cpp(a, model, noise, cond, work)
+                if not out:
+                    continue
+                sec_cpp, wall_cpp, y = out
+                diff = float(np.abs(y - y_ref.numpy()).max())
+                rel = diff / float(np.abs(y_ref.numpy()).max())
+                run = dict(precision=prec, seconds_cpp=sec_cpp, wall_seconds_cpp=wall_cpp, ratio=sec_ref / sec_cpp,
+                           max_abs_diff=diff, max_rel_diff=rel)
+                print(f"timotion {a.model}: {sec_cpp:.2f} s per sample ({prec}; {wall_cpp:.2f} s wall "
+                      f"with process start, model load and text encoding)")
+                print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x (baseline: this project's reference); "
+                      f"max |diff| {diff:.3e} (relative {rel:.3e})")
+                if a.official_seconds:
+                    run["ratio_official"] = a.official_seconds / sec_cpp
+                    how = "timed in this run" if a.official else "as given"
+                    print(f"speedup official/timotion {a.official_seconds / sec_cpp:.2f}x ({prec}; baseline: the "
+                          f"official code, {a.official_seconds:.2f} s per sample, {how})")
+                res["runs"].append(run)
+                if len(precisions) == 1:
+                    res.update(run)  # the single-precision fields, as before
         finally:
             if not a.work:
                 shutil.rmtree(work, ignore_errors=True)
-        if out:
-            sec_cpp, wall_cpp, y = out
-            diff = float(np.abs(y - y_ref.numpy()).max())
-            rel = diff / float(np.abs(y_ref.numpy()).max())
-            res.update(seconds_cpp=sec_cpp, wall_seconds_cpp=wall_cpp, ratio=sec_ref / sec_cpp,
-                       max_abs_diff=diff, max_rel_diff=rel)
-            print(f"timotion {a.model}: {sec_cpp:.2f} s per sample ({a.precision}; {wall_cpp:.2f} s wall "
-                  f"with process start, model load and text encoding)")
-            print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x (baseline: this project's reference); "
-                  f"max |diff| {diff:.3e} (relative {rel:.3e})")
-            if a.official_seconds:
-                res.update(seconds_official=a.official_seconds, ratio_official=a.official_seconds / sec_cpp)
-                print(f"speedup official/timotion {a.official_seconds / sec_cpp:.2f}x (baseline: the official code, "
-                      f"{a.official_seconds:.2f} s per sample as given)")
     if a.json:
         print(json.dumps(res))
 

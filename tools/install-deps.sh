@@ -4,7 +4,8 @@
 #   tools/install-deps.sh           build + test dependencies
 #   tools/install-deps.sh --browser also Chromium (for the HTML viewer's screenshot check)
 #   tools/install-deps.sh --perf    also OpenBLAS (PyTorch's BLAS for perf/compare_pytorch.py,
-#                                   as the baseline was measured; without it torch uses netlib)
+#                                   as the baseline was measured; without it torch uses netlib),
+#                                   and what the official code imports (perf/time_official.py)
 #   tools/install-deps.sh --fuzz    also clang, its libFuzzer runtime and libomp (tools/fuzz.sh)
 #   tools/install-deps.sh --export-check  also assimp (a real BVH importer for the export test,
 #                                   tests/test_e2e_export.cpp)
@@ -20,7 +21,7 @@ pkgs=(g++ cmake ninja-build pkg-config libxsimd-dev libdnnl-dev ocl-icd-opencl-d
 for a in "$@"; do
   case "$a" in
     --browser) pkgs+=(chromium) ;;
-    --perf) pkgs+=(libopenblas0-pthread) ;;
+    --perf) pkgs+=(libopenblas0-pthread python3-scipy python3-matplotlib python3-pil python3-tqdm) ;;
     --fuzz) pkgs+=(clang libclang-rt-14-dev libomp-dev) ;;
     --export-check) pkgs+=(assimp-utils) ;;
 
