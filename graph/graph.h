@@ -183,7 +183,7 @@ struct Cancelled : Error {
 struct CompileOptions {
   bool fuse = true;
   k::WType wtype = k::WType::f32;  // matrix-product weights: f32 or bf16 (bf16 also runs
-                                   // attention in bf16 where the CPU has AMX; see AttnDesc)
+                                   // attention in bf16 where the CPU has AVX512-BF16; see AttnDesc)
   bool profile = false;            // time every node
   // Matrix products through oneDNN's primitive instead of the native kernels (for comparison;
   // oneDNN allocates inside execute(), so run() is then no longer allocation-free).

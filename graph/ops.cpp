@@ -245,7 +245,7 @@ void attention_run(const Exec& e, const Node& n, NodeKernels&) {
   d.ldk = a.ld(1);
   d.ldv = a.ld(2);
   d.ldo = a.yo.ld;
-  d.bf16 = e.bf16;  // bf16 precision: AMX attention where present
+  d.bf16 = e.bf16;  // bf16 precision: bf16 attention where the CPU has AVX512-BF16
   k::attention(d, a.in(0), a.in(1), a.in(2), a.y, e.slot(p.kv_valid));
 }
 

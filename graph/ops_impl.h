@@ -24,7 +24,7 @@ struct Exec {
   float* arena;
   const std::vector<std::vector<int32_t>>& ints;
   int64_t frames;  // the program's current frame count (Dims are evaluated at it)
-  bool bf16;       // bf16 precision (attention on AMX where present)
+  bool bf16;       // bf16 precision (attention in bf16 where the CPU has AVX512-BF16)
   float* ptr(TId t) const;
   const int32_t* slot(IntSlot s) const;  // null when the caller set none
 };

@@ -6,6 +6,8 @@
 
 #include <cstdint>
 
+#include "kernels/avx512_mask.h"
+
 namespace tmo::k::detail {
 
 struct alignas(64) TileConfig {
@@ -13,11 +15,6 @@ struct alignas(64) TileConfig {
   uint16_t colsb[16] = {};
   uint8_t rows[16] = {};
 };
-
-// The first n of 16 lanes (n <= 0: none).
-inline __mmask16 first_lanes(int64_t n) {
-  return n >= 16 ? __mmask16(0xffff) : n <= 0 ? __mmask16(0) : __mmask16((1u << n) - 1u);
-}
 
 // Tile configuration is per thread: every thread that runs tile code loads it first.
 inline void configure_tiles_16x64() {

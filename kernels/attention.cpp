@@ -65,6 +65,7 @@ void attention(const AttnDesc& desc, const float* q, const float* k, const float
   const KernelTable& t = kernels();
   if (d.bf16 && t.bf16_attention_amx.run && amx_enabled())
     return t.bf16_attention_amx.run(d, q, k, v, o, kv_valid);
+  if (d.bf16 && t.bf16_attention.run) return t.bf16_attention.run(d, q, k, v, o, kv_valid);
   t.f32_attention.run(d, q, k, v, o, kv_valid);
 }
 

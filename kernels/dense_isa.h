@@ -46,13 +46,16 @@ void bf16_gemm_32x32_amx(const GemmArgs& g, int64_t m0, int64_t m1, int64_t p0, 
 void f32_to_bf16_rows_avx512bf16(const float* X, int64_t ldx, uint16_t* Xb, int64_t ldb, int64_t r0,
                                  int64_t r1, int64_t K);
 // Attention (d has its defaults filled in): the blocked online-softmax kernel on tiles of 6
-// query rows x up to NV vectors, the scalar loops, and bf16 on AMX tiles (attention.amx.cpp).
+// query rows x up to NV vectors, the scalar loops, and bf16 on AVX512-BF16 dot products
+// (attention_bf16.avx512.cpp) and on AMX tiles (attention.amx.cpp).
 void f32_attention_scalar(const AttnDesc& d, const float* q, const float* k, const float* v,
                           float* o, const int32_t* kv_valid);
 void f32_attention_6x2v_avx2(const AttnDesc& d, const float* q, const float* k, const float* v,
                              float* o, const int32_t* kv_valid);
 void f32_attention_6x4v_avx512(const AttnDesc& d, const float* q, const float* k, const float* v,
                                float* o, const int32_t* kv_valid);
+void bf16_attention_6x4v_avx512bf16(const AttnDesc& d, const float* q, const float* k,
+                                    const float* v, float* o, const int32_t* kv_valid);
 void bf16_attention_amx(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
                         const int32_t* kv_valid);
 

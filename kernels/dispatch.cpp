@@ -44,6 +44,7 @@ KernelTable make_table(Isa isa) {
       if (cpu_has_bf16()) {  // AMX-BF16 implies AVX512-BF16; amx_enabled() decides per use
         t.bf16_gemm = TMO_KERNEL(bf16_gemm_6x4v_avx512bf16);
         t.f32_to_bf16_rows = f32_to_bf16_rows_avx512bf16;
+        t.bf16_attention = TMO_KERNEL(bf16_attention_6x4v_avx512bf16);
         t.bf16_gemm_amx = TMO_KERNEL(bf16_gemm_32x32_amx);
         t.bf16_attention_amx = TMO_KERNEL(bf16_attention_amx);
       }

@@ -26,8 +26,8 @@ struct KernelTable {
   GemmKernel bf16_gemm;      // AVX512-BF16; null where the CPU lacks it (bf16 then emulated)
   GemmKernel bf16_gemm_amx;  // AMX tiles; null off AVX512-BF16; used only when amx_enabled()
   decltype(&f32_to_bf16_rows_avx512bf16) f32_to_bf16_rows = nullptr;  // set with bf16_gemm
-  // Attention; bf16_attention_amx is set like bf16_gemm_amx.
-  AttnKernel f32_attention, bf16_attention_amx;
+  // Attention; bf16_attention is set like bf16_gemm, bf16_attention_amx like bf16_gemm_amx.
+  AttnKernel f32_attention, bf16_attention, bf16_attention_amx;
   // Norms over rows [r0, r1).
   decltype(&f32_layernorm_scalar) layernorm = nullptr;
   decltype(&f32_adaln_scalar) adaln = nullptr;

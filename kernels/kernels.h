@@ -168,10 +168,11 @@ float softplus(float x);
 //              logit 0 in every softmax with a zero value; never masked.
 //   kv_valid:  per item, keys m >= kv_valid[b] are masked (key padding); null = all valid.
 //   causal:    keys m > n are masked (CLIP).
-//   bf16:      on CPUs with AMX-BF16 (amx_enabled(), isa() avx512): q, k, v rounded to bf16
-//              (nearest even), S = q.k summed in f32 on AMX tiles, softmax in f32, the
-//              weights P rounded to bf16, o = sum P v / sum P (the rounded P, summed in f32).
-//              Any dh. Elsewhere (no AMX, set_amx(false), another isa) the f32 kernel runs.
+//   bf16:      on CPUs with AVX512-BF16 (isa() avx512): q, k, v rounded to bf16 (nearest
+//              even), S = q.k summed in f32 (on AMX tiles where amx_enabled(), else
+//              VDPBF16PS), softmax in f32, the weights P rounded to bf16, o = sum P v / sum P
+//              (the rounded P, summed in f32). Any dh. Elsewhere (no AVX512-BF16, another
+//              isa) the f32 kernel runs.
 // A row whose keys are all masked (and no zero key) gives o = 0.
 struct AttnDesc {
   int64_t B = 1, Nq = 1, Nk = 1, H = 1, dh = 64;

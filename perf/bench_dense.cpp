@@ -75,12 +75,16 @@ BENCHMARK(matmul_onednn_bf16)->TMO_MM_ARGS;
 // Attention on slices of a fused QKV buffer, zero_attn, key padding (every key valid: the
 // models' full-length case). Shapes: TIMotion (B 2, 2T = 420 interleaved tokens, 16 heads
 // x 64) and InterGen (B 2, T = 210, 8 heads x 128; its self- and cross-attention alike).
-// bf16: the AMX kernel where the CPU has it (else the f32 kernel again; the label says which).
+// bf16: the AMX kernel where the CPU has it, else the AVX512-BF16 one, else the f32 kernel again
+// (the label says which).
 void attention_shape(benchmark::State& st, int64_t N, int64_t H, int64_t dh, bool bf16 = false) {
   set_threads();
   k::AttnDesc d;
   d.bf16 = bf16;
-  if (bf16) st.SetLabel(k::amx_enabled() ? "amx_bf16" : "f32 (no AMX)");
+  if (bf16)
+    st.SetLabel(k::amx_enabled()    ? "amx_bf16"
+                : k::cpu_has_bf16() ? "avx512bf16"
+                                    : "f32 (no AVX512-BF16)");
   d.B = 2;
   d.Nq = d.Nk = N;
   d.H = H;

@@ -234,7 +234,7 @@ TEST(BatchE2E, ExportsSameBytesForAnyBatchSizeAndAsGenerate) {
       << r.err;
 }
 
-// bf16 matrix products (and attention on AMX) are as independent of the batch.
+// bf16 matrix products (and bf16 attention) are as independent of the batch.
 TEST(BatchE2E, SameBytesForAnyBatchSizeInBf16) {
   const std::string prompts = write_prompts(kPrompts);
   std::map<std::string, std::string> first;

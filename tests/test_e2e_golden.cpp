@@ -143,11 +143,11 @@ TEST_P(GoldenTest, GenerateRawEndToEnd) {
 }
 
 // bf16 matrix products: inputs and weights rounded to 8 significant bits (relative error
-// <= 2^-8 each), float32 accumulation; with AMX also attention's q, k, v and softmax weights.
-// Random rounding errors average out over K (<= 3072), so one layer carries about 2^-8 relative
-// error and the network about 2^-8 * sqrt(depth): we hold it to 3e-2 of the largest magnitude
-// (measured 0.7e-2 to 1.5e-2), ~100x looser than float32, and still far below the signal (a
-// broken kernel gives O(1)).
+// <= 2^-8 each), float32 accumulation; with AVX512-BF16 also attention's q, k, v and softmax
+// weights. Random rounding errors average out over K (<= 3072), so one layer carries about 2^-8
+// relative error and the network about 2^-8 * sqrt(depth): we hold it to 3e-2 of the largest
+// magnitude (measured 0.7e-2 to 1.5e-2), ~100x looser than float32, and still far below the signal
+// (a broken kernel gives O(1)).
 TEST_P(GoldenTest, DenoiseBf16WithinBound) {
   TMO_LOAD_GOLDEN(g, dir, GetParam());
   g::CompileOptions o;

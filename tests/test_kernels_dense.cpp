@@ -435,18 +435,17 @@ TEST(Attention, MatchesReference) {
   });
 }
 
-// bf16 attention (AMX) against a double-precision reference of what it is specified to
-// compute: q, k, v rounded to bf16 (nearest even), logits t = scale log2(e) q.k, m = max t
-// (and 0 with zero_attn), P = bf16(2^(t - m)), o = sum P v / (sum P + zero key 2^-m).
-// The kernel differs from it only by float32 arithmetic: its logits are float32 sums of dh
-// exact products (error <= (dh + 2) 2^-24 |scale log2(e)| sum |q k|, plus 2^-23 |t| from the
-// scaling), its 2^x is within 1 ulp, its sums of P and P v are float32 sums of exact
-// products (<= (2 Nk + 8) 2^-24 of the sums of magnitudes). Those errors move 2^(t - m) by
-// a relative w (computed per key below); its bf16 rounding is then the reference's except
-// where p (1 - w) and p (1 + w) round differently — there the kernel may take either
-// neighbour, and the tolerance allows that difference (in sum P v and in sum P) for that key.
-// Everything else is held to the float32 bound, doubled: a wrong tile, key or mask is far
-// outside it (checked by breaking the kernel on purpose).
+// bf16 attention (AVX512-BF16 and AMX) against a double-precision reference of what it is specified
+// to compute: q, k, v rounded to bf16 (nearest even), logits t = scale log2(e) q.k, m = max t (and
+// 0 with zero_attn), P = bf16(2^(t - m)), o = sum P v / (sum P + zero key 2^-m). The kernel differs
+// from it only by float32 arithmetic: its logits are float32 sums of dh exact products (error <=
+// (dh + 2) 2^-24 |scale log2(e)| sum |q k|, plus 2^-23 |t| from the scaling), its 2^x is within 1
+// ulp, its sums of P and P v are float32 sums of exact products (<= (2 Nk + 8) 2^-24 of the sums of
+// magnitudes). Those errors move 2^(t - m) by a relative w (computed per key below); its bf16
+// rounding is then the reference's except where p (1 - w) and p (1 + w) round differently — there
+// the kernel may take either neighbour, and the tolerance allows that difference (in sum P v and in
+// sum P) for that key. Everything else is held to the float32 bound, doubled: a wrong tile, key or
+// mask is far outside it (checked by breaking the kernel on purpose).
 struct Bf16AttnRef {
   std::vector<float> o;
   std::vector<double> tol;  // per element of o
@@ -513,9 +512,10 @@ Bf16AttnRef ref_attention_bf16(const k::AttnDesc& d, const float* q, const float
   return r;
 }
 
-TEST(Attention, Bf16AmxMatchesBf16Reference) {
-  if (!k::cpu_has_amx()) {
-    GTEST_SKIP() << "no AMX-BF16 on this CPU: the bf16 flag runs f32";
+// Each bf16 kernel the CPU has: VDPBF16PS (AMX off) and AMX tiles.
+TEST(Attention, Bf16KernelsMatchBf16Reference) {
+  if (!k::cpu_has_bf16()) {
+    GTEST_SKIP() << "no AVX512-BF16 on this CPU: the bf16 flag runs f32";
   }
   // {B, Nq, Nk, H, dh, zero_attn, causal, mask, strided, qmag}; dh 40: not a multiple of 32
   const AttnCase cases[] = {{1, 1, 1, 1, 64, false, false, false, false},
@@ -532,56 +532,62 @@ TEST(Attention, Bf16AmxMatchesBf16Reference) {
                             {2, 100, 100, 2, 64, true, false, false, true, 20.f},
                             {1, 37, 100, 2, 128, false, true, false, false, 40.f}};
   const k::Isa saved = k::isa();
+  const bool saved_amx = k::amx_enabled();
   const int saved_threads = omp_get_max_threads();
   k::set_isa(k::Isa::avx512);
-  k::set_amx(true);
-  for (int threads : {1, 2})
-    for (const AttnCase& c : cases) {
-      omp_set_num_threads(threads);
-      SCOPED_TRACE("threads " + std::to_string(threads) + " " + attn_case_name(c));
-      AttnOperands a = attn_operands(c, true);
-      k::AttnDesc& d = a.d;
-      const int64_t hd = a.hd;
-      const float *q = a.q(), *kk = a.kk(), *v = a.v();
-      // item 0: some keys masked; item 1: all masked (o = 0, or the zero key's o = 0)
-      std::vector<int32_t> valid(size_t(c.B), 0);
-      valid[0] = int32_t(std::max<int64_t>(1, c.Nk - 3));
-      const int32_t* kv = c.mask ? valid.data() : nullptr;
-      std::vector<float> o(size_t(c.B * c.Nq * d.ldo), 7.f);
-      k::attention(d, q, kk, v, o.data(), kv);
-      const Bf16AttnRef ref = ref_attention_bf16(d, q, kk, v, kv);
-      const std::vector<float> got = block(o.data(), d.ldo, c.B * c.Nq, hd);
-      int bad = 0;
-      double worst = 0;  // largest |error| / tolerance
-      for (size_t i = 0; i < got.size(); ++i) {
-        const double err = std::fabs(double(got[i]) - ref.o[i]);
-        worst = std::max(worst, err / ref.tol[i]);
-        if (!(err <= ref.tol[i]) && bad++ < 3) {
-          ADD_FAILURE() << "element " << i << ": " << got[i] << " vs " << ref.o[i] << " (tol "
-                        << ref.tol[i] << ")";
+  for (bool amx : {false, true}) {
+    if (amx && !k::cpu_has_amx()) continue;
+    k::set_amx(amx);
+    for (int threads : {1, 2})
+      for (const AttnCase& c : cases) {
+        omp_set_num_threads(threads);
+        SCOPED_TRACE(std::string(amx ? "amx" : "avx512bf16") + " threads " +
+                     std::to_string(threads) + " " + attn_case_name(c));
+        AttnOperands a = attn_operands(c, true);
+        k::AttnDesc& d = a.d;
+        const int64_t hd = a.hd;
+        const float *q = a.q(), *kk = a.kk(), *v = a.v();
+        // item 0: some keys masked; item 1: all masked (o = 0, or the zero key's o = 0)
+        std::vector<int32_t> valid(size_t(c.B), 0);
+        valid[0] = int32_t(std::max<int64_t>(1, c.Nk - 3));
+        const int32_t* kv = c.mask ? valid.data() : nullptr;
+        std::vector<float> o(size_t(c.B * c.Nq * d.ldo), 7.f);
+        k::attention(d, q, kk, v, o.data(), kv);
+        const Bf16AttnRef ref = ref_attention_bf16(d, q, kk, v, kv);
+        const std::vector<float> got = block(o.data(), d.ldo, c.B * c.Nq, hd);
+        int bad = 0;
+        double worst = 0;  // largest |error| / tolerance
+        for (size_t i = 0; i < got.size(); ++i) {
+          const double err = std::fabs(double(got[i]) - ref.o[i]);
+          worst = std::max(worst, err / ref.tol[i]);
+          if (!(err <= ref.tol[i]) && bad++ < 3) {
+            ADD_FAILURE() << "element " << i << ": " << got[i] << " vs " << ref.o[i] << " (tol "
+                          << ref.tol[i] << ")";
+          }
+        }
+        EXPECT_EQ(bad, 0) << "worst error / tolerance " << worst;
+        // the columns past each o row are untouched
+        if (c.strided) {
+          EXPECT_EQ(o[size_t(hd)], 7.f);
+        }
+        // not the f32 kernel: bf16 rounding is visible (P and v alone differ by ~2^-9)
+        if (c.Nk > 1 && !c.mask) {
+          d.bf16 = false;
+          std::vector<float> of(o.size(), 7.f);
+          k::attention(d, q, kk, v, of.data(), kv);
+          EXPECT_GT(rel_err(got, block(of.data(), d.ldo, c.B * c.Nq, hd)), 1e-4);
         }
       }
-      EXPECT_EQ(bad, 0) << "worst error / tolerance " << worst;
-      // the columns past each o row are untouched
-      if (c.strided) {
-        EXPECT_EQ(o[size_t(hd)], 7.f);
-      }
-      // not the f32 kernel: bf16 rounding is visible (P and v alone differ by ~2^-9)
-      if (c.Nk > 1 && !c.mask) {
-        d.bf16 = false;
-        std::vector<float> of(o.size(), 7.f);
-        k::attention(d, q, kk, v, of.data(), kv);
-        EXPECT_GT(rel_err(got, block(of.data(), d.ldo, c.B * c.Nq, hd)), 1e-4);
-      }
-    }
+  }
   k::set_isa(saved);
+  k::set_amx(saved_amx || !k::cpu_has_amx());
   omp_set_num_threads(saved_threads);
 }
 
-// Without AMX (or with it switched off) bf16 attention is the f32 kernel, bit for bit.
-TEST(Attention, Bf16WithoutAmxIsF32) {
-  const bool saved_amx = k::amx_enabled();
-  k::set_amx(false);
+// Without AVX512-BF16 (here: the AVX2 and scalar paths) bf16 attention is the f32 kernel,
+// bit for bit.
+TEST(Attention, Bf16WithoutAvx512Bf16IsF32) {
+  const k::Isa saved = k::isa();
   k::AttnDesc d;
   d.B = 2;
   d.Nq = d.Nk = 37;
@@ -590,12 +596,17 @@ TEST(Attention, Bf16WithoutAmxIsF32) {
   d.zero_attn = true;
   const size_t n = size_t(d.B * d.Nq * d.H * d.dh);
   auto q = random_floats(n, 1), kk = random_floats(n, 2), v = random_floats(n, 3);
-  std::vector<float> o32(n), o16(n);
-  k::attention(d, q.data(), kk.data(), v.data(), o32.data(), nullptr);
-  d.bf16 = true;
-  k::attention(d, q.data(), kk.data(), v.data(), o16.data(), nullptr);
-  EXPECT_EQ(o32, o16);
-  k::set_amx(saved_amx || !k::cpu_has_amx());
+  for (k::Isa is : {k::Isa::scalar, k::Isa::avx2}) {
+    if (int(is) > int(k::best_isa())) continue;
+    k::set_isa(is);
+    std::vector<float> o32(n), o16(n);
+    d.bf16 = false;
+    k::attention(d, q.data(), kk.data(), v.data(), o32.data(), nullptr);
+    d.bf16 = true;
+    k::attention(d, q.data(), kk.data(), v.data(), o16.data(), nullptr);
+    EXPECT_EQ(o32, o16) << k::isa_name(is);
+  }
+  k::set_isa(saved);
 }
 
 // ------------------------------------------------------------------ conv1d

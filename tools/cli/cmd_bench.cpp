@@ -43,7 +43,7 @@ void add_bench(CLI::App& app) {
   sub->add_option("--threads", threads, "worker threads, 1 to 4096 (default, 0: all cores)");
   sub->add_option("--precision", precision,
                   "fp32 | bf16: precision of matrix products (weights and inputs; bf16 also "
-                  "runs attention in bf16 on CPUs with AMX)")
+                  "runs attention in bf16 on CPUs with AVX512-BF16)")
       ->capture_default_str();
   sub->add_flag("--json", json,
                 "print one JSON object on stdout (seconds_per_sample, seconds_per_call, ...)");

@@ -1,0 +1,163 @@
+// bf16 attention on AVX512-BF16 dot products (AttnDesc::bf16 on CPUs with AVX512-BF16 and no
+// AMX, or AMX switched off; see kernels.h). It computes what the AMX kernel computes, from
+// the same Kv / Vv pair layouts, softmax and task split (attention_bf16_impl.h); only the two
+// products differ: VDPBF16PS on register tiles of MR <= 6 query rows, one row group at a time
+// (S, softmax and O of 6 rows before the next 6, so S and P stay in L1):
+//   S[i][key] = sum over channel pairs of Qb[i][pair] . Kv[pair][key]
+//               a tile of MR rows x NG (4, or 2 at the end) vectors of 16 keys; per pair,
+//               one broadcast dword of Qb per row and one row of a Kv tile per vector;
+//   O[i][c]   = sum over key pairs of P[i][pair] . Vv[pair][c]
+//               MR rows x NG vectors of 16 channels, P broadcast one key pair at a time.
+// Both sums run in float32 over exact bf16 products, two per dword, as on the AMX tiles.
+#include <immintrin.h>
+
+#include <algorithm>
+#include <cstring>
+
+#include "kernels/attention_bf16_impl.h"
+#include "kernels/dense_isa.h"
+
+namespace tmo::k::detail {
+
+namespace {
+using namespace bf16attn;
+
+constexpr int kMR = 6;  // query rows per register tile
+
+Scratch& scratch() {
+  static thread_local Scratch s;
+  return s;
+}
+
+// The dword (bf16 pair) at p, broadcast to 16 lanes.
+inline __m512bh pair_bcast(const uint16_t* p) {
+  int32_t x;
+  std::memcpy(&x, p, sizeof x);
+  return (__m512bh)_mm512_set1_epi32(x);
+}
+
+// S rows 0..MR-1 (ld ldS), keys 16 g0 .. 16 (g0 + NG) - 1, from Qb rows (ld dhp) and Kv.
+template <int MR, int NG>
+inline void s_tile(const uint16_t* qb, int64_t dhp, const uint16_t* kv, int64_t g0, float* S,
+                   int64_t ldS) {
+  const int64_t chunks = dhp / 32;
+  __m512 acc[MR][NG];
+  for (int r = 0; r < MR; ++r)
+    for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_setzero_ps();
+  for (int64_t c = 0; c < chunks; ++c) {
+    const uint16_t* kt = kv + (g0 * chunks + c) * 512;  // key group g0's tile of chunk c
+    const uint16_t* qc = qb + c * 32;
+    for (int i = 0; i < 16; ++i) {  // channel pair 16 c + i
+      __m512bh bk[NG];
+      for (int g = 0; g < NG; ++g)
+        bk[g] = (__m512bh)_mm512_loadu_si512(kt + g * chunks * 512 + i * 32);
+      for (int r = 0; r < MR; ++r) {
+        const __m512bh a = pair_bcast(qc + r * dhp + 2 * i);
+        for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_dpbf16_ps(acc[r][g], a, bk[g]);
+      }
+    }
+  }
+  for (int r = 0; r < MR; ++r)
+    for (int g = 0; g < NG; ++g) _mm512_storeu_ps(S + r * ldS + (g0 + g) * 16, acc[r][g]);
+}
+
+// o rows 0..MR-1 (o, ld ldo), channels 16 g0 .. 16 (g0 + NG) - 1 (those below dh), times
+// inv[r]: P rows (ld ldP) over the first `blocks` blocks of 16 key pairs, and Vv.
+template <int MR, int NG>
+inline void o_tile(const uint16_t* P, int64_t ldP, const uint16_t* vv, int64_t groups, int64_t g0,
+                   int64_t blocks, const float* inv, float* o, int64_t ldo, int64_t dh) {
+  __m512 acc[MR][NG];
+  for (int r = 0; r < MR; ++r)
+    for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_setzero_ps();
+  for (int64_t pb = 0; pb < blocks; ++pb) {
+    const uint16_t* vt = vv + (pb * groups + g0) * 512;
+    const uint16_t* pp = P + pb * 32;
+    for (int i = 0; i < 16; ++i) {  // key pair 16 pb + i
+      __m512bh bv[NG];
+      for (int g = 0; g < NG; ++g) bv[g] = (__m512bh)_mm512_loadu_si512(vt + g * 512 + i * 32);
+      for (int r = 0; r < MR; ++r) {
+        const __m512bh a = pair_bcast(pp + r * ldP + 2 * i);
+        for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_dpbf16_ps(acc[r][g], a, bv[g]);
+      }
+    }
+  }
+  for (int r = 0; r < MR; ++r) {
+    const __m512 vi = _mm512_set1_ps(inv[r]);
+    for (int g = 0; g < NG; ++g) {
+      const int64_t c = (g0 + g) * 16;
+      _mm512_mask_storeu_ps(o + r * ldo + c, first_lanes(dh - c), _mm512_mul_ps(acc[r][g], vi));
+    }
+  }
+}
+
+// Query rows n .. n + MR - 1 of item b, head h (Kv, Vv of the head packed in s).
+template <int MR>
+void rows(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, int64_t n, int64_t nk,
+          int64_t nkp, int64_t dhp, Scratch& s) {
+  uint16_t* qb = s.qb.data();
+  pack_q(d, q, b, h, n, MR, MR, dhp, qb);
+  const int64_t maxlim = d.causal ? std::min(nk, n + MR) : nk;
+  const int64_t kr = round_up(maxlim, 32);  // keys computed
+  float* S = s.s.data();
+  uint16_t* P = s.p.data();
+  const int64_t ldS = nkp, ldP = nkp;
+  // S = Qb K^T, 64 keys at a time (kr is a multiple of 32)
+  int64_t j0 = 0;
+  for (; j0 + 64 <= kr; j0 += 64) s_tile<MR, 4>(qb, dhp, s.kv.data(), j0 / 16, S, ldS);
+  if (j0 < kr) s_tile<MR, 2>(qb, dhp, s.kv.data(), j0 / 16, S, ldS);
+  // softmax per row: P = bf16(2^(t - m)), inv = 1 / sum P
+  float inv[MR];
+  for (int i = 0; i < MR; ++i) {
+    const int64_t lim = d.causal ? std::min(nk, n + i + 1) : nk;
+    inv[i] = softmax_row_bf16(d, S + i * ldS, P + i * ldP, lim, kr);
+  }
+  // O = P V, 64 channels at a time (dhp / 16 groups, an even number)
+  const int64_t groups = dhp / 16;
+  float* orow = o + (b * d.Nq + n) * d.ldo + h * d.dh;
+  int64_t g0 = 0;
+  for (; g0 + 4 <= groups; g0 += 4)
+    o_tile<MR, 4>(P, ldP, s.vv.data(), groups, g0, kr / 32, inv, orow, d.ldo, d.dh);
+  if (g0 < groups) o_tile<MR, 2>(P, ldP, s.vv.data(), groups, g0, kr / 32, inv, orow, d.ldo, d.dh);
+}
+
+// Rows [n0, n1) of item b, head h (scratch prepared).
+void task(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
+          const int32_t* kv_valid, int64_t b, int64_t h, int64_t n0, int64_t n1) {
+  Scratch& s = scratch();
+  const int64_t nk = pack_head(d, k, v, kv_valid, b, h, s);
+  const int64_t nkp = round_up(nk, 32), dhp = round_up(d.dh, 32);
+  int64_t n = n0;
+  for (; n + kMR <= n1; n += kMR) rows<kMR>(d, q, o, b, h, n, nk, nkp, dhp, s);
+  switch (n1 - n) {  // the last 1 to 5 rows
+    case 1:
+      rows<1>(d, q, o, b, h, n, nk, nkp, dhp, s);
+      break;
+    case 2:
+      rows<2>(d, q, o, b, h, n, nk, nkp, dhp, s);
+      break;
+    case 3:
+      rows<3>(d, q, o, b, h, n, nk, nkp, dhp, s);
+      break;
+    case 4:
+      rows<4>(d, q, o, b, h, n, nk, nkp, dhp, s);
+      break;
+    case 5:
+      rows<5>(d, q, o, b, h, n, nk, nkp, dhp, s);
+      break;
+    default:
+      break;
+  }
+}
+}  // namespace
+
+void bf16_attention_6x4v_avx512bf16(const AttnDesc& d, const float* q, const float* k,
+                                    const float* v, float* o, const int32_t* kv_valid) {
+  run_tasks(
+      d, kMR, [&] { scratch().prepare(d, kMR); },
+      [&](int64_t b, int64_t h, int64_t n0, int64_t n1) {
+        task(d, q, k, v, o, kv_valid, b, h, n0, n1);
+      },
+      [] {});
+}
+
+}  // namespace tmo::k::detail
