@@ -305,8 +305,8 @@ Shape zero_padded_shape(const Graph& g, const std::vector<TId>& in, ZeroPaddedP&
 void zero_padded_run(const Exec& e, const Node& n, NodeKernels&) {
   Args a(e, n);
   const auto& p = n.as<ZeroPaddedP>();
-  copy_rows(a.in(0), a.ld(0), a.y, a.yo.ld, a.yo.rows, a.yo.cols);
-  k::zero_padded(a.y, a.yo.ld, p.items, p.T.at(e.frames), a.yo.cols, e.slot(p.valid));
+  k::zero_padded(a.in(0), a.ld(0), a.y, a.yo.ld, p.items, p.T.at(e.frames), a.yo.cols,
+                 e.slot(p.valid));
 }
 
 // ---------------------------------------------------------------- convolutions

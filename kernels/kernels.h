@@ -197,8 +197,10 @@ void split_sum(const float* X, float* a, int64_t lda, float* b, int64_t ldb, int
 // Both at once, as one TIMotion block's output becomes the next block's input:
 //   Y = interleave(split_sum(X)), X and Y contiguous (B, 2T, 2C), distinct arrays.
 void split_sum_interleave(const float* X, float* Y, int64_t B, int64_t T, int64_t C);
-// Zero rows t >= valid[b] of (B, T, C) (LPA zeroes padded frames). valid null = no-op.
-void zero_padded(float* x, int64_t ld, int64_t B, int64_t T, int64_t C, const int32_t* valid);
+// y = x with rows t >= valid[b] of (B, T, C) zero (LPA zeroes padded frames); valid null: a
+// copy. x == y (and ldx == ldy) zeroes in place; otherwise x and y must not overlap.
+void zero_padded(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, int64_t T,
+                 int64_t C, const int32_t* valid);
 
 // ---------------------------------------------------------------- 1-D convolutions
 // Conv1d over time on (B, T, Cin) row-major data, "same" padding (zeros), dilation dil:

@@ -54,14 +54,20 @@ void split_sum_interleave(const float* X, float* Y, int64_t B, int64_t T, int64_
   detail::kernels().split_sum(s);
 }
 
-// x[b, t, :] = 0 for t >= valid[b]
-void zero_padded(float* x, int64_t ld, int64_t B, int64_t T, int64_t C, const int32_t* valid) {
+// y[b, t, :] = t < valid[b] ? x[b, t, :] : 0, one row per task
+void zero_padded(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t B, int64_t T,
+                 int64_t C, const int32_t* valid) {
   check_dims("zero_padded", B, T, C);
-  if (!valid) return;
-  for (int64_t b = 0; b < B; ++b) {
-    const int64_t t0 = valid[b] < 0 ? 0 : valid[b];
-    for (int64_t t = t0; t < T; ++t) std::memset(x + (b * T + t) * ld, 0, size_t(C) * 4);
-  }
+  if (x == y && ldx != ldy) throw Error("zero_padded: in place needs ldx == ldy");
+  const int64_t rows = B * T;
+  const size_t bytes = size_t(C) * sizeof(float);
+  detail::parallel_for(rows, rows * C > kParallelFloats, [&](int64_t r) {
+    const int64_t b = r / T, t = r % T;
+    if (valid && t >= valid[b])
+      std::memset(y + r * ldy, 0, bytes);
+    else if (x != y)
+      std::memcpy(y + r * ldy, x + r * ldx, bytes);
+  });
 }
 
 // y[n, c] = x[n - d, c] for (c mod hs) < hs/2, x[n + d, c] otherwise; zero outside 0..N-1

@@ -105,7 +105,7 @@ std::vector<Case> cases(Bufs& m, bool big, std::vector<std::unique_ptr<k::Matmul
   v.push_back({"interleave", [=] { k::interleave(A, Cs, Bf, Cs, Y, 2, T, Cs); }});
   v.push_back({"split_sum", [=] { k::split_sum(A, Y, Cs, D, Cs, 2, T, Cs); }});
   static const int32_t pad_lens[2] = {1, 2};
-  v.push_back({"zero_padded", [=] { k::zero_padded(Y, Cs, 2, T, Cs, pad_lens); }});
+  v.push_back({"zero_padded", [=] { k::zero_padded(A, Cs, Y, Cs, 2, T, Cs, pad_lens); }});
   // dwconv: B 2, N 128, C 128 (> 16384) or B 1, N 3, C 16
   const int64_t Bd = big ? 2 : 1, Nd = big ? 128 : 3, Cd = big ? 128 : 16;
   for (int rev = 0; rev < 2; ++rev)

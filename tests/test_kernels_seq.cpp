@@ -110,20 +110,39 @@ TEST(KernelsSeq, ZeroPadded) {
   const int64_t B = 3, T = 37, C = 33, ld = 40;
   const int32_t valid[B] = {0, 5, 40};
   const auto x0 = rand_vec(size_t(B * T * ld));
+  const int64_t ldy = 35;  // out of place: another leading dimension
+  const auto y0 = rand_vec(size_t(B * T * ldy));
   for_each_config([&] {
     auto x = x0;
-    k::zero_padded(x.data(), ld, B, T, C, valid);
+    k::zero_padded(x.data(), ld, x.data(), ld, B, T, C, valid);  // in place
+    auto y = y0;
+    k::zero_padded(x0.data(), ld, y.data(), ldy, B, T, C, valid);
     for (int64_t b = 0; b < B; ++b)
-      for (int64_t t = 0; t < T; ++t)
+      for (int64_t t = 0; t < T; ++t) {
         for (int64_t c = 0; c < ld; ++c) {
           const size_t i = size_t((b * T + t) * ld + c);
           const float want = (t >= valid[b] && c < C) ? 0.f : x0[i];
-          ASSERT_EQ(x[i], want) << "b " << b << " t " << t << " c " << c;
+          ASSERT_EQ(x[i], want) << "in place: b " << b << " t " << t << " c " << c;
         }
-    auto y = x0;
-    k::zero_padded(y.data(), ld, B, T, C, nullptr);  // no lengths: no-op
-    EXPECT_EQ(y, x0);
+        for (int64_t c = 0; c < ldy; ++c) {  // columns C.. of y untouched
+          const size_t i = size_t((b * T + t) * ldy + c);
+          const float want = c >= C          ? y0[i]
+                             : t >= valid[b] ? 0.f
+                                             : x0[size_t((b * T + t) * ld + c)];
+          ASSERT_EQ(y[i], want) << "copy: b " << b << " t " << t << " c " << c;
+        }
+      }
+    auto z = x0;
+    k::zero_padded(z.data(), ld, z.data(), ld, B, T, C, nullptr);  // no lengths, in place: no-op
+    EXPECT_EQ(z, x0);
+    auto w = y0;
+    k::zero_padded(x0.data(), ld, w.data(), ldy, B, T, C, nullptr);  // no lengths: a copy
+    for (int64_t r = 0; r < B * T; ++r)
+      for (int64_t c = 0; c < ldy; ++c)
+        ASSERT_EQ(w[size_t(r * ldy + c)], c < C ? x0[size_t(r * ld + c)] : y0[size_t(r * ldy + c)]);
   });
+  std::vector<float> s(8);
+  EXPECT_THROW(k::zero_padded(s.data(), 4, s.data(), 2, 1, 2, 2, nullptr), Error);
 }
 
 // ------------------------------------------------------------------ token shift
