@@ -120,6 +120,15 @@ void rows(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, int
   if (g0 < groups) o_tile<MR, 2>(P, ldP, s.vv.data(), groups, g0, kr / 32, inv, orow, d.ldo, d.dh);
 }
 
+// rows<rem>(args) for the last rem < kMR rows (none when rem is 0), unrolled at compile time.
+template <int MR, class... Args>
+void rows_upto(int64_t rem, Args&... args) {
+  if constexpr (MR >= 1) {
+    if (rem == MR) return rows<MR>(args...);
+    rows_upto<MR - 1>(rem, args...);
+  }
+}
+
 // Rows [n0, n1) of item b, head h (scratch prepared).
 void task(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
           const int32_t* kv_valid, int64_t b, int64_t h, int64_t n0, int64_t n1) {
@@ -128,25 +137,7 @@ void task(const AttnDesc& d, const float* q, const float* k, const float* v, flo
   const int64_t nkp = round_up(nk, 32), dhp = round_up(d.dh, 32);
   int64_t n = n0;
   for (; n + kMR <= n1; n += kMR) rows<kMR>(d, q, o, b, h, n, nk, nkp, dhp, s);
-  switch (n1 - n) {  // the last 1 to 5 rows
-    case 1:
-      rows<1>(d, q, o, b, h, n, nk, nkp, dhp, s);
-      break;
-    case 2:
-      rows<2>(d, q, o, b, h, n, nk, nkp, dhp, s);
-      break;
-    case 3:
-      rows<3>(d, q, o, b, h, n, nk, nkp, dhp, s);
-      break;
-    case 4:
-      rows<4>(d, q, o, b, h, n, nk, nkp, dhp, s);
-      break;
-    case 5:
-      rows<5>(d, q, o, b, h, n, nk, nkp, dhp, s);
-      break;
-    default:
-      break;
-  }
+  rows_upto<kMR - 1>(n1 - n, d, q, o, b, h, n, nk, nkp, dhp, s);
 }
 }  // namespace
 
