@@ -10,14 +10,10 @@
 #include <immintrin.h>
 
 #include <algorithm>
-#include <cmath>
-#include <vector>
 
-#include "kernels/scratch.h"
 #include "kernels/amx_tiles.h"
 #include "kernels/attention_bf16_impl.h"
 #include "kernels/dense_isa.h"
-#include "kernels/parallel.h"
 
 namespace tmo::k::detail {
 
@@ -25,11 +21,6 @@ namespace {
 using namespace bf16attn;
 
 constexpr int64_t kRowBlock = 32;  // query rows per block: two A tiles
-
-Scratch& scratch() {
-  static thread_local Scratch s;
-  return s;
-}
 
 // Query rows [n, n + rows) (rows <= 32; RT = 1 or 2 row tiles) of item b, head h.
 template <int RT>

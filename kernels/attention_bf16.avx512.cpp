@@ -24,11 +24,6 @@ using namespace bf16attn;
 
 constexpr int kMR = 6;  // query rows per register tile
 
-Scratch& scratch() {
-  static thread_local Scratch s;
-  return s;
-}
-
 // The dword (bf16 pair) at p, broadcast to 16 lanes.
 inline __m512bh pair_bcast(const uint16_t* p) {
   int32_t x;

@@ -66,6 +66,12 @@ struct Scratch {
   }
 };
 
+// The calling thread's scratch, one for both kernels (it only grows).
+inline Scratch& scratch() {
+  static thread_local Scratch s;
+  return s;
+}
+
 // r[d] = column d of the 16 x 16 dwords r (in place).
 inline void transpose16(__m512i r[16]) {
   __m512i t[16];
