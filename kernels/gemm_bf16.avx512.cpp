@@ -9,11 +9,11 @@ namespace tmo::k::detail {
 namespace {
 using A = xsimd::avx512f;
 
+// acc (zero) += rows m .. m + MR - 1 of Xb times the panel, in t's own registers
 template <int MR>
-void tile_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, Tile<A, MR, 4>& t) {
-  __m512 acc[MR][4];
-  for (int r = 0; r < MR; ++r)
-    for (int j = 0; j < 4; ++j) acc[r][j] = _mm512_setzero_ps();
+void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, int64_t ncols) {
+  Tile<A, MR, 4> t;
+  t.zero();
   const int64_t K2 = g.Kp / 2;
   const uint16_t* x = g.Xb + m * g.Kp;
   for (int64_t k2 = 0; k2 < K2; ++k2) {
@@ -24,17 +24,10 @@ void tile_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, Tile<A, MR, 
       int32_t pair;
       __builtin_memcpy(&pair, x + r * g.Kp + 2 * k2, 4);
       const __m512bh a = (__m512bh)_mm512_set1_epi32(pair);
-      for (int j = 0; j < 4; ++j) acc[r][j] = _mm512_dpbf16_ps(acc[r][j], a, b[j]);
+      for (int j = 0; j < 4; ++j)
+        t.acc[r][j] = _mm512_dpbf16_ps(t.acc[r][j], a, b[j]);
     }
   }
-  for (int r = 0; r < MR; ++r)
-    for (int j = 0; j < 4; ++j) t.acc[r][j] = acc[r][j];
-}
-
-template <int MR>
-void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, int64_t ncols) {
-  Tile<A, MR, 4> t;
-  tile_bf16<MR>(g, m, panel, t);
   t.store(g.Y + m * g.ldy + n0, g.ldy, ncols, g.bias + n0, g.act,
           g.R ? g.R + m * g.ldr + n0 : nullptr, g.ldr);
 }
