@@ -15,6 +15,7 @@ void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, 
   Tile<A, MR, 4> t;
   t.zero();
   const int64_t K2 = g.Kp / 2;
+  if (K2 < 1) __builtin_unreachable();  // K >= 1: the accumulators need no zeroed copy in memory
   const uint16_t* x = g.Xb + m * g.Kp;
   for (int64_t k2 = 0; k2 < K2; ++k2) {
     __m512bh b[4];
