@@ -36,6 +36,7 @@ template <int MR, int NG>
 inline void s_tile(const uint16_t* qb, int64_t dhp, const uint16_t* kv, int64_t g0, float* S,
                    int64_t ldS) {
   const int64_t chunks = dhp / 32;
+  if (chunks < 1) __builtin_unreachable();  // dh >= 1: no zeroed copy of acc in memory
   __m512 acc[MR][NG];
   for (int r = 0; r < MR; ++r)
     for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_setzero_ps();
@@ -61,6 +62,7 @@ inline void s_tile(const uint16_t* qb, int64_t dhp, const uint16_t* kv, int64_t 
 template <int MR, int NG>
 inline void o_tile(const uint16_t* P, int64_t ldP, const uint16_t* vv, int64_t groups, int64_t g0,
                    int64_t blocks, const float* inv, float* o, int64_t ldo, int64_t dh) {
+  if (blocks < 1) __builtin_unreachable();  // rows() calls it with keys only
   __m512 acc[MR][NG];
   for (int r = 0; r < MR; ++r)
     for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_setzero_ps();
@@ -106,9 +108,13 @@ void rows(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, int
     const int64_t lim = d.causal ? std::min(nk, n + i + 1) : nk;
     inv[i] = softmax_row_bf16(d, S + i * ldS, P + i * ldP, lim, kr);
   }
-  // O = P V, 64 channels at a time (dhp / 16 groups, an even number)
+  // O = P V, 64 channels at a time (dhp / 16 groups, an even number); no key: O = 0
   const int64_t groups = dhp / 16;
   float* orow = o + (b * d.Nq + n) * d.ldo + h * d.dh;
+  if (kr == 0) {
+    for (int i = 0; i < MR; ++i) std::fill(orow + i * d.ldo, orow + i * d.ldo + d.dh, 0.f);
+    return;
+  }
   int64_t g0 = 0;
   for (; g0 + 4 <= groups; g0 += 4)
     o_tile<MR, 4>(P, ldP, s.vv.data(), groups, g0, kr / 32, inv, orow, d.ldo, d.dh);
