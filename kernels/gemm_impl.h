@@ -32,13 +32,11 @@ struct Tile {
     for (int r = 0; r < MR; ++r)
       for (int j = 0; j < NV; ++j) acc[r][j].store_unaligned(c + r * ldc + j * W);
   }
-  // acc = a (MR x K, K >= 1) * b: the first step multiplies (no zeroing pass over acc)
+  // acc = a (MR x K, K >= 1) * b, from zero (the first step's fma(a, b, +0) is a * b)
   void mul(int64_t K, const float* a, int64_t lda, const float* b, int64_t ldb) {
-    for (int j = 0; j < NV; ++j) {
-      const B bv = B::load_unaligned(b + j * W);
-      for (int r = 0; r < MR; ++r) acc[r][j] = B(a[r * lda]) * bv;
-    }
-    fma(K - 1, a + 1, lda, b + ldb, ldb);
+    if (K < 1) __builtin_unreachable();  // so acc stays in registers (no copy in memory)
+    zero();
+    fma(K, a, lda, b, ldb);
   }
   // acc += a (MR x K, row stride lda) * b (K x NV*W, row stride ldb)
   void fma(int64_t K, const float* a, int64_t lda, const float* b, int64_t ldb) {
