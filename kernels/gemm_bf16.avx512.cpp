@@ -29,8 +29,20 @@ void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, 
         t.acc[r][j] = _mm512_dpbf16_ps(t.acc[r][j], a, b[j]);
     }
   }
-  t.store(g.Y + m * g.ldy + n0, g.ldy, ncols, g.bias + n0, g.act,
-          g.R ? g.R + m * g.ldr + n0 : nullptr, g.ldr);
+  float* y = g.Y + m * g.ldy + n0;
+  const float* R = g.R ? g.R + m * g.ldr + n0 : nullptr;
+  if (g.act == Act::none && ncols == kPanel) {  // the common epilogue, straight from registers
+    __m512 bias[4];
+    for (int j = 0; j < 4; ++j) bias[j] = _mm512_loadu_ps(g.bias + n0 + j * 16);
+    for (int r = 0; r < MR; ++r)
+      for (int j = 0; j < 4; ++j) {
+        __m512 v = _mm512_add_ps(t.acc[r][j], bias[j]);
+        if (R) v = _mm512_add_ps(v, _mm512_loadu_ps(R + r * g.ldr + j * 16));
+        _mm512_storeu_ps(y + r * g.ldy + j * 16, v);
+      }
+    return;
+  }
+  t.store(y, g.ldy, ncols, g.bias + n0, g.act, R, g.ldr);
 }
 }  // namespace
 

@@ -4,6 +4,7 @@
 #include <omp.h>
 
 #include <cstdlib>
+#include <memory>
 #include <random>
 #include <vector>
 
@@ -55,6 +56,27 @@ void matmul_onednn_f32(benchmark::State& st) { matmul<k::OnednnMatmul>(st, k::WT
 void matmul_f32_wholek(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::f32, 0); }
 void matmul_f32_kc128(benchmark::State& st) { matmul<k::Matmul>(st, k::WType::f32, 1); }
 void matmul_onednn_bf16(benchmark::State& st) { matmul<k::OnednnMatmul>(st, k::WType::bf16); }
+// As in a network call: the weights come from memory, not cache. Products over 24 distinct
+// weight sets (6 to 48 MiB of bf16), run in turn; the rate is per product.
+void matmul_bf16_cold(benchmark::State& st) {
+  set_threads();
+  const int64_t M = st.range(0), K = st.range(1), N = st.range(2), sets = 24;
+  auto W = rnd(size_t(N * K), 1), X = rnd(size_t(M * K), 2), b = rnd(size_t(N), 3);
+  std::vector<float> Y(size_t(M * N));
+  k::MatmulDesc d = k::matmul_desc(M, K, N, k::WType::bf16);
+  d.bias = true;
+  std::vector<std::unique_ptr<k::Matmul>> mms;
+  for (int64_t i = 0; i < sets; ++i) {
+    W[size_t(i)] += 1.f;  // a different pack each
+    mms.push_back(std::make_unique<k::Matmul>(d, W.data(), b.data()));
+  }
+  st.SetLabel(mms[0]->impl_name());
+  size_t i = 0;
+  time_loop(st, [&] { mms[i++ % mms.size()]->run(X.data(), Y.data(), M); });
+  report_rate(st, "FLOP/s", 2.0 * M * K * N);
+}
+BENCHMARK(matmul_bf16_cold)->Args({840, 1024, 3072})->Args({840, 2048, 1024})->UseRealTime();
+
 // Names: matmul_f32/M/K/N, e.g. matmul_f32/840/1024/3072 (QKV with CFG batch 2).
 #define TMO_MM_ARGS             \
   Args({840, 1024, 3072})       \

@@ -731,7 +731,9 @@ struct GemmCase {
 };
 const GemmCase kGemmCases[] = {{1, 1, Act::none, false, false},
                                {13, 77, Act::gelu, true, true},
-                               {53, 130, Act::silu, true, false}};
+                               {53, 130, Act::silu, true, false},
+                               {20, 130, Act::none, true, true},   // whole panels, no act:
+                               {7, 64, Act::none, false, false}};  // the kernels' fast epilogues
 
 // Packs W (N, K) and runs kern over rows [0, 7) and [7, M) of panel 0, then all rows of the
 // other panels; X is f32 (ld K + 3) or, for bf16 kernels, rounded to bf16 with Kp columns.
