@@ -31,17 +31,23 @@ void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, 
   }
   float* y = g.Y + m * g.ldy + n0;
   const float* R = g.R ? g.R + m * g.ldr + n0 : nullptr;
-  if (g.act == Act::none && ncols == kPanel) {  // the common epilogue, straight from registers
+  // the models' epilogues (none, gelu) on a whole panel, straight from the registers
+  auto whole_panel = [&](auto act) {
     __m512 bias[4];
     for (int j = 0; j < 4; ++j) bias[j] = _mm512_loadu_ps(g.bias + n0 + j * 16);
     for (int r = 0; r < MR; ++r)
       for (int j = 0; j < 4; ++j) {
         __m512 v = _mm512_add_ps(t.acc[r][j], bias[j]);
+        if constexpr (decltype(act)::value != Act::none)
+          v = act_vec<A>(xsimd::batch<float, A>(v), decltype(act)::value);
         if (R) v = _mm512_add_ps(v, _mm512_loadu_ps(R + r * g.ldr + j * 16));
         _mm512_storeu_ps(y + r * g.ldy + j * 16, v);
       }
-    return;
-  }
+  };
+  if (ncols == kPanel && g.act == Act::none)
+    return whole_panel(std::integral_constant<Act, Act::none>());
+  if (ncols == kPanel && g.act == Act::gelu)
+    return whole_panel(std::integral_constant<Act, Act::gelu>());
   t.store(y, g.ldy, ncols, g.bias + n0, g.act, R, g.ldr);
 }
 }  // namespace
