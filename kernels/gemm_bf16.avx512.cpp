@@ -25,13 +25,13 @@ void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, 
       int32_t pair;
       __builtin_memcpy(&pair, x + r * g.Kp + 2 * k2, 4);
       const __m512bh a = (__m512bh)_mm512_set1_epi32(pair);
-      for (int j = 0; j < 4; ++j)
-        t.acc[r][j] = _mm512_dpbf16_ps(t.acc[r][j], a, b[j]);
+      for (int j = 0; j < 4; ++j) t.acc[r][j] = _mm512_dpbf16_ps(t.acc[r][j], a, b[j]);
     }
   }
   float* y = g.Y + m * g.ldy + n0;
   const float* R = g.R ? g.R + m * g.ldr + n0 : nullptr;
-  // the models' epilogues (none, gelu) on a whole panel, straight from the registers
+  // the models' epilogues (none, gelu) on a whole panel, straight from the registers: Tile::store's
+  // sums in its order (the same bits), without its switch over the activation per vector
   auto whole_panel = [&](auto act) {
     __m512 bias[4];
     for (int j = 0; j < 4; ++j) bias[j] = _mm512_loadu_ps(g.bias + n0 + j * 16);
