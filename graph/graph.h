@@ -28,6 +28,7 @@
 
 #include "graph/dim.h"
 #include "graph/ops.h"
+#include "kernels/aligned.h"
 #include "kernels/error.h"
 #include "kernels/kernels.h"
 
@@ -248,7 +249,7 @@ class Program {
   std::shared_ptr<Graph> g_;
   CompileOptions opt_;
   int64_t frames_ = 0;
-  std::vector<float> arena_storage_;
+  k::detail::Aligned<float> arena_storage_;  // 64-byte aligned (huge pages when large)
   float* arena_ = nullptr;
   size_t arena_floats_ = 0, naive_floats_ = 0;
   std::vector<std::unique_ptr<NodeKernels>> kerns_;  // per node

@@ -310,9 +310,8 @@ void Program::plan() {
     arena_floats_ = std::max<size_t>(arena_floats_, size_t(off + sz));
     placed.push_back(t);
   }
-  arena_storage_.assign(arena_floats_ + 16, 0.0f);
-  uintptr_t p = reinterpret_cast<uintptr_t>(arena_storage_.data());
-  arena_ = reinterpret_cast<float*>((p + 63) & ~uintptr_t(63));
+  arena_storage_.resize(arena_floats_ + 16);
+  arena_ = arena_storage_.data();
 }
 
 std::string Program::check_plan(int64_t frames) const {

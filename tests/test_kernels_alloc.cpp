@@ -7,11 +7,15 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
 #include <functional>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "kernels/aligned.h"
 #include "kernels/kernels.h"
 #include "support/alloc_counter.h"
 #include "support/ref_dense.h"
@@ -163,3 +167,54 @@ TEST(Kernels, NoHeapAllocationAfterWarmUp) {
 }
 
 }  // namespace
+
+// Large buffers (packed weights, the arena) start on a 2 MiB boundary, zeroed, and are advised
+// onto transparent huge pages before their first touch (kernels/aligned.h). Where Linux offers
+// THP ("always" or "madvise"), the mapping must hold huge pages
+// (without the advice, Linux in "madvise" mode leaves it on 4 KiB pages, which this catches).
+namespace {
+std::string thp_mode() {
+  std::FILE* f = std::fopen("/sys/kernel/mm/transparent_hugepage/enabled", "r");
+  if (!f) return "";
+  char buf[128] = {};
+  const size_t n = std::fread(buf, 1, sizeof buf - 1, f);
+  std::fclose(f);
+  const std::string s(buf, n);
+  const size_t a = s.find('['), b = s.find(']');
+  return a == std::string::npos || b == std::string::npos ? "" : s.substr(a + 1, b - a - 1);
+}
+
+// AnonHugePages (kB) of the /proc/self/smaps mapping that holds p (-1 if not found).
+long huge_kb_at(const void* p) {
+  std::FILE* f = std::fopen("/proc/self/smaps", "r");
+  if (!f) return -1;
+  char line[512];
+  bool in = false;
+  long kb = -1;
+  const auto a = reinterpret_cast<uintptr_t>(p);
+  while (std::fgets(line, sizeof line, f)) {
+    unsigned long lo = 0, hi = 0;
+    if (std::sscanf(line, "%lx-%lx ", &lo, &hi) == 2 &&
+        std::strchr(line, '-') < std::strchr(line, ' ')) {
+      in = a >= lo && a < hi;
+      continue;
+    }
+    if (in && std::sscanf(line, "AnonHugePages: %ld kB", &kb) == 1) break;
+  }
+  std::fclose(f);
+  return in ? kb : -1;
+}
+}  // namespace
+
+TEST(AlignedBuffer, LargeOnesOnHugePageBoundariesZeroed) {
+  k::detail::Aligned<float> small(1000), big(size_t(3) << 20);  // 4 KB; 12 MiB
+  EXPECT_EQ(reinterpret_cast<uintptr_t>(small.data()) % 64, 0u);
+  EXPECT_EQ(reinterpret_cast<uintptr_t>(big.data()) % (size_t(2) << 20), 0u);
+  EXPECT_TRUE(std::all_of(big.data(), big.data() + big.size(), [](float v) { return v == 0.f; }));
+  EXPECT_TRUE(
+      std::all_of(small.data(), small.data() + small.size(), [](float v) { return v == 0.f; }));
+  const std::string mode = thp_mode();
+  if (mode != "always" && mode != "madvise")
+    GTEST_SKIP() << "transparent huge pages are '" << mode << "' here: alignment checked only";
+  EXPECT_GT(huge_kb_at(big.data()), 0) << "no huge page in the 12 MiB buffer's mapping";
+}
