@@ -7,7 +7,23 @@
 
 namespace tmo::k::detail {
 
-//   gelu(x)       = x/2 * (1 + erf(x / sqrt 2))      (exact, PyTorch's default)
+// Abramowitz & Stegun 7.1.26 (Handbook of Mathematical Functions, 1964): p and a1..a5.
+inline constexpr float kGeluP = 0.3275911f, kGeluA1 = 0.254829592f, kGeluA2 = -0.284496736f,
+                       kGeluA3 = 1.421413741f, kGeluA4 = -1.453152027f, kGeluA5 = 1.061405429f;
+inline constexpr float kSqrtHalf = 0.70710678118654752f;
+
+inline float gelu_scalar(float x) {
+  const float u = std::fabs(x) * kSqrtHalf, t = 1.f / (1.f + kGeluP * u);
+  const float poly = t * (kGeluA1 + t * (kGeluA2 + t * (kGeluA3 + t * (kGeluA4 + t * kGeluA5))));
+  const float h = 0.5f * poly * std::exp(-u * u);
+  return x * (x >= 0.f ? 1.f - h : h);
+}
+
+//   gelu(x)       = x Phi(x), Phi(x) = (1 + erf(x / sqrt 2)) / 2       (PyTorch's default)
+//                   erf from Abramowitz & Stegun 7.1.26, as in PyTorch's vectorised CPU
+//                   kernel: with u = |x| / sqrt 2, t = 1 / (1 + p u),
+//                   E = t (a1 + t (a2 + t (a3 + t (a4 + t a5)))) exp(-u^2) = 1 - erf(u) + e,
+//                   |e| <= 1.5e-7; Phi = 1 - E/2 (x >= 0) or E/2 (x < 0)
 //   silu(x)       = x * sigmoid(x)
 //   quick_gelu(x) = x * sigmoid(1.702 x)             (CLIP)
 //   relu_sq(x)    = max(x, 0)^2
@@ -16,7 +32,7 @@ namespace tmo::k::detail {
 inline float act_scalar(float x, Act a) {
   switch (a) {
     case Act::gelu:
-      return 0.5f * x * (1.f + std::erf(x * 0.70710678118654752f));
+      return gelu_scalar(x);
     case Act::silu:
       return x / (1.f + std::exp(-x));
     case Act::quick_gelu:

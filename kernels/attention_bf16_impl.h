@@ -194,8 +194,8 @@ inline float softmax_row_bf16(const AttnDesc& d, const float* sr, uint16_t* pr, 
   const __m512 vnm = _mm512_set1_ps(-m);
   __m512 L = _mm512_setzero_ps();
   for (j = 0; j + 32 <= lim; j += 32) {
-    const V p0 = exp2_softmax<A>(V(_mm512_fmadd_ps(_mm512_loadu_ps(sr + j), vqs, vnm)));
-    const V p1 = exp2_softmax<A>(V(_mm512_fmadd_ps(_mm512_loadu_ps(sr + j + 16), vqs, vnm)));
+    const V p0 = exp2_flush<A>(V(_mm512_fmadd_ps(_mm512_loadu_ps(sr + j), vqs, vnm)));
+    const V p1 = exp2_flush<A>(V(_mm512_fmadd_ps(_mm512_loadu_ps(sr + j + 16), vqs, vnm)));
     const __m512bh pb = _mm512_cvtne2ps_pbh(p1, p0);
     _mm512_storeu_si512(pr + j, (__m512i)pb);
     L = _mm512_dpbf16_ps(L, pb, ones);
@@ -203,8 +203,8 @@ inline float softmax_row_bf16(const AttnDesc& d, const float* sr, uint16_t* pr, 
   for (; j < kr; j += 32) {  // the last block: keys >= lim masked (P = 0)
     const __m512 x0 = _mm512_fmadd_ps(_mm512_loadu_ps(sr + j), vqs, vnm);
     const __m512 x1 = _mm512_fmadd_ps(_mm512_loadu_ps(sr + j + 16), vqs, vnm);
-    const V p0 = exp2_softmax<A>(V(_mm512_mask_mov_ps(ninf, first_lanes(lim - j), x0)));
-    const V p1 = exp2_softmax<A>(V(_mm512_mask_mov_ps(ninf, first_lanes(lim - j - 16), x1)));
+    const V p0 = exp2_flush<A>(V(_mm512_mask_mov_ps(ninf, first_lanes(lim - j), x0)));
+    const V p1 = exp2_flush<A>(V(_mm512_mask_mov_ps(ninf, first_lanes(lim - j - 16), x1)));
     const __m512bh pb = _mm512_cvtne2ps_pbh(p1, p0);
     _mm512_storeu_si512(pr + j, (__m512i)pb);
     L = _mm512_dpbf16_ps(L, pb, ones);

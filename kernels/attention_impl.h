@@ -29,37 +29,6 @@ namespace tmo::k::detail {
 
 constexpr int64_t kKeyBlock = 64;
 constexpr float kSlack = 8.f;  // P <= 2^kSlack before m is raised (see above)
-constexpr float kLog2e = 1.44269504088896341f;
-
-// 2^x for the softmax: x <= 2^7 here (x = S - m <= kSlack); 0 for x < -126 and x = -inf
-// (results below 2^-126 are flushed: they are < 1e-38 of the row's sum, which is >= 1); NaN
-// stays NaN. Within 1 ulp of the exact 2^x (checked against the exact value on [-126, 8]):
-//   n = round(x), r = x - n in [-1/2, 1/2] (exact), 2^r = 1 + r P5(r) (Cephes' exp2f
-//   minimax polynomial), 2^x = 2^r 2^n (AVX-512: scalef; else n + 127 in the exponent bits).
-template <class A>
-inline xsimd::batch<float, A> exp2_softmax(xsimd::batch<float, A> x) {
-  using B = xsimd::batch<float, A>;
-  const B n = xsimd::nearbyint(x), r = x - n;
-  B p = simd::vfma(B(1.535336188319500e-4f), r, B(1.339887440266574e-3f));
-  p = simd::vfma(p, r, B(9.618437357674640e-3f));
-  p = simd::vfma(p, r, B(5.550332471162809e-2f));
-  p = simd::vfma(p, r, B(2.402264791363012e-1f));
-  p = simd::vfma(p, r, B(6.931472028550421e-1f));
-  p = simd::vfma(p, r, B(1.f));
-#if defined(__AVX512F__)
-  if constexpr (B::size == 16) {
-    // not x < -126 (NaN passes): p 2^n, else 0
-    const __mmask16 keep = _mm512_cmp_ps_mask(x, _mm512_set1_ps(-126.f), _CMP_NLT_UQ);
-    return _mm512_maskz_scalef_ps(keep, p, n);
-  } else
-#endif
-  {
-    using I = xsimd::batch<int32_t, A>;
-    const B scale = xsimd::bitwise_cast<B>((xsimd::to_int(n) + I(127)) << 23);
-    return xsimd::select(x < B(-126.f), B(0.f), p * scale);
-  }
-}
-
 struct AttnScratch {
   std::vector<float> kt, vp, s, o, q;
   // Grows only: after the first call with the largest shape, no allocation.
@@ -175,7 +144,7 @@ struct Attn {
         const B bm(m[i]);
         B sum = L[i];
         for (int64_t j = 0; j < kc; j += W) {
-          const B p = exp2_softmax<A>(B::load_unaligned(si + j) - bm);
+          const B p = exp2_flush<A>(B::load_unaligned(si + j) - bm);
           p.store_unaligned(si + j);
           sum += p;
         }

@@ -337,6 +337,28 @@ TEST(Elementwise, ActivationMulActAxpbyAddRow) {
   });
 }
 
+// GELU's erf is Abramowitz & Stegun 7.1.26 (act.h), whose error is at most 1.5e-7, so Phi's is
+// 0.75e-7; the float evaluation of h = E/2 <= 1/2 adds about 10 ulps of 1/2 (3e-7) and
+// 1 - h one more rounding. Bound: |gelu - exact| <= 5e-7 |x| + 2^-23 |exact|, on a dense grid
+// over [-12, 12] (both tails and the branch at 0), every ISA path. Measured: 0.40 of the bound
+// at worst. The tanh approximation (errors near 5e-4) or a mistyped coefficient fails it.
+TEST(Elementwise, GeluWithinAbramowitzStegunBound) {
+  each_config([] {
+    const int64_t n = 24001;
+    std::vector<float> x(static_cast<size_t>(n));
+    for (int64_t i = 0; i < n; ++i) x[size_t(i)] = -12.f + 24.f * float(i) / float(n - 1);
+    x[0] = -0.f, x[1] = 1e-30f, x[2] = -1e-30f;
+    auto y = x;
+    k::activation(y.data(), n, 1, n, Act::gelu);
+    for (int64_t i = 0; i < n; ++i) {
+      const double xi = x[size_t(i)], exact = ref_act(xi, Act::gelu);
+      const double err = std::fabs(double(y[size_t(i)]) - exact);
+      const double bound = 5e-7 * std::fabs(xi) + 0x1p-23 * std::fabs(exact);
+      ASSERT_LE(err, bound) << "x " << xi << " gelu " << y[size_t(i)] << " exact " << exact;
+    }
+  });
+}
+
 TEST(Elementwise, Softmax) {
   each_config([] {
     for (int64_t rows : {1, 2, 37})
