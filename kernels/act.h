@@ -12,8 +12,12 @@ inline constexpr float kGeluP = 0.3275911f, kGeluA1 = 0.254829592f, kGeluA2 = -0
                        kGeluA3 = 1.421413741f, kGeluA4 = -1.453152027f, kGeluA5 = 1.061405429f;
 inline constexpr float kSqrtHalf = 0.70710678118654752f;
 
+// u is capped at 16, past which exp(-u^2) < 1e-111 is 0 in float anyway: so t stays
+// finite and nonzero, and gelu(+inf) = +inf (gelu(-inf) = -inf * 0 = NaN, as in the formula).
+inline constexpr float kGeluUMax = 16.f;
+
 inline float gelu_scalar(float x) {
-  const float u = std::fabs(x) * kSqrtHalf, t = 1.f / (1.f + kGeluP * u);
+  const float u = std::fmin(std::fabs(x) * kSqrtHalf, kGeluUMax), t = 1.f / (1.f + kGeluP * u);
   const float poly = t * (kGeluA1 + t * (kGeluA2 + t * (kGeluA3 + t * (kGeluA4 + t * kGeluA5))));
   const float h = 0.5f * poly * std::exp(-u * u);
   return x * (x >= 0.f ? 1.f - h : h);

@@ -43,7 +43,8 @@ inline xsimd::batch<float, A> exp2_flush(xsimd::batch<float, A> x) {
 template <class A>
 inline xsimd::batch<float, A> gelu_vec(xsimd::batch<float, A> x) {
   using B = xsimd::batch<float, A>;
-  const B u = xsimd::abs(x) * B(kSqrtHalf), d = simd::vfma(B(kGeluP), u, B(1.f));
+  const B u = xsimd::min(xsimd::abs(x) * B(kSqrtHalf), B(kGeluUMax));
+  const B d = simd::vfma(B(kGeluP), u, B(1.f));
   B t;
 #if defined(__AVX512F__)
   if constexpr (B::size == 16) {

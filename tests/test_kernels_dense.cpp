@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <functional>
 #include <string>
 #include <vector>
@@ -355,6 +356,20 @@ TEST(Elementwise, GeluWithinAbramowitzStegunBound) {
       const double err = std::fabs(double(y[size_t(i)]) - exact);
       const double bound = 5e-7 * std::fabs(xi) + 0x1p-23 * std::fabs(exact);
       ASSERT_LE(err, bound) << "x " << xi << " gelu " << y[size_t(i)] << " exact " << exact;
+    }
+    // past the grid: gelu(x) = x for large x, -0 for large -x; inf and NaN as in the formula
+    const float inf = std::numeric_limits<float>::infinity();
+    const float sp[7] = {1e30f, -1e30f, 3e38f, -3e38f, inf, -inf, std::nanf("")};
+    const float want[7] = {1e30f, 0.f, 3e38f, 0.f, inf, 0.f, 0.f};  // 0: NaN for the last two
+    std::vector<float> z(35);  // 5 of each: through the vector loop and the tail
+    for (size_t i = 0; i < z.size(); ++i) z[i] = sp[i % 7];
+    k::activation(z.data(), 35, 1, 35, Act::gelu);
+    for (size_t i = 0; i < z.size(); ++i) {
+      SCOPED_TRACE("x " + std::to_string(sp[i % 7]) + " at " + std::to_string(i));
+      if (i % 7 >= 5)  // -inf * Phi(-inf) = -inf * 0, and NaN
+        EXPECT_TRUE(std::isnan(z[i]));
+      else
+        EXPECT_EQ(z[i], want[i % 7]);
     }
   });
 }
