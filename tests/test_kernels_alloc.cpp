@@ -3,6 +3,8 @@
 // threshold (run inline) and above them (run by the team). libgomp mallocs a team for every
 // one-thread region, which is what kernels/parallel.h avoids; this test catches a kernel
 // that opens one anyway (or that grows scratch after its warm-up).
+// Also here: the large aligned buffers those kernels are given (kernels/aligned.h) sit on
+// 2 MiB boundaries and, where Linux offers it, on transparent huge pages.
 #include <gtest/gtest.h>
 #include <omp.h>
 
