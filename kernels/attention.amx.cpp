@@ -73,7 +73,7 @@ void block(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, in
 void task(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
           const int32_t* kv_valid, int64_t b, int64_t h, int64_t n0, int64_t n1) {
   Scratch& s = scratch();
-  const int64_t nk = pack_head(d, k, v, kv_valid, b, h, s);
+  const int64_t nk = pack_head(d, k, v, kv_valid, b, h, s, Layout::tiles);
   const int64_t nkp = round_up(nk, 32), dhp = round_up(d.dh, 32);
   for (int64_t n = n0; n < n1; n += kRowBlock) {
     const int64_t rows = std::min(kRowBlock, n1 - n);
@@ -90,7 +90,7 @@ void bf16_attention_amx(const AttnDesc& d, const float* q, const float* k, const
   run_tasks(
       d, kRowBlock,
       [&] {
-        scratch().prepare(d, kRowBlock);
+        scratch().prepare(d, kRowBlock, kRowBlock);
         configure_tiles_16x64();
       },
       [&](int64_t b, int64_t h, int64_t n0, int64_t n1) {

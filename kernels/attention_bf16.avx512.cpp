@@ -1,13 +1,17 @@
 // bf16 attention on AVX512-BF16 dot products (AttnDesc::bf16 on CPUs with AVX512-BF16 and no
 // AMX, or AMX switched off; see kernels.h). It computes what the AMX kernel computes, from
-// the same Kv / Vv pair layouts, softmax and task split (attention_bf16_impl.h); only the two
+// the same pairs of bf16, softmax and task split (attention_bf16_impl.h); only the two
 // products differ: VDPBF16PS on register tiles of MR <= 6 query rows, one row group at a time
 // (S, softmax and O of 6 rows before the next 6, so S and P stay in L1):
 //   S[i][key] = sum over channel pairs of Qb[i][pair] . Kv[pair][key]
 //               a tile of MR rows x NG (4, or 2 at the end) vectors of 16 keys; per pair,
-//               one broadcast dword of Qb per row and one row of a Kv tile per vector;
+//               one broadcast dword of Qb per row and NG vectors of one run of Kv;
 //   O[i][c]   = sum over key pairs of P[i][pair] . Vv[pair][c]
 //               MR rows x NG vectors of 16 channels, P broadcast one key pair at a time.
+// Kv and Vv in Layout::rows: each step reads one run of bytes and an operand streams from
+// L2 in order (the AMX tiles' layout made four streams of 1 KiB runs). Qb of a task's rows
+// is packed once, before its first row group: its rows lie ldq apart in the fused QKV
+// rows, and fetched 6 at a time they stalled every group.
 // Both sums run in float32 over exact bf16 products, two per dword, as on the AMX tiles.
 #include <immintrin.h>
 
@@ -31,51 +35,45 @@ inline __m512bh pair_bcast(const uint16_t* p) {
   return (__m512bh)_mm512_set1_epi32(x);
 }
 
-// S rows 0..MR-1 (ld ldS), keys 16 g0 .. 16 (g0 + NG) - 1, from Qb rows (ld dhp) and Kv.
+// S rows 0..MR-1 (ld ldS) of NG vectors of 16 keys, from Qb rows (ld dhp) and one block of
+// Kv (Layout::rows: a channel pair's NG x 16 key dwords in one run, ldp u16 per pair).
 template <int MR, int NG>
-inline void s_tile(const uint16_t* qb, int64_t dhp, const uint16_t* kv, int64_t g0, float* S,
+inline void s_tile(const uint16_t* qb, int64_t dhp, const uint16_t* kb, int64_t ldp, float* S,
                    int64_t ldS) {
-  const int64_t chunks = dhp / 32;
-  if (chunks < 1) __builtin_unreachable();  // dh >= 1: no zeroed copy of acc in memory
+  const int64_t pairs = dhp / 2;
+  if (pairs < 1) __builtin_unreachable();  // dh >= 1: no zeroed copy of acc in memory
   __m512 acc[MR][NG];
   for (int r = 0; r < MR; ++r)
     for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_setzero_ps();
-  for (int64_t c = 0; c < chunks; ++c) {
-    const uint16_t* kt = kv + (g0 * chunks + c) * 512;  // key group g0's tile of chunk c
-    const uint16_t* qc = qb + c * 32;
-    for (int i = 0; i < 16; ++i) {  // channel pair 16 c + i
-      __m512bh bk[NG];
-      for (int g = 0; g < NG; ++g)
-        bk[g] = (__m512bh)_mm512_loadu_si512(kt + g * chunks * 512 + i * 32);
-      for (int r = 0; r < MR; ++r) {
-        const __m512bh a = pair_bcast(qc + r * dhp + 2 * i);
-        for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_dpbf16_ps(acc[r][g], a, bk[g]);
-      }
+  for (int64_t i = 0; i < pairs; ++i) {
+    __m512bh bk[NG];
+    for (int g = 0; g < NG; ++g) bk[g] = (__m512bh)_mm512_loadu_si512(kb + i * ldp + g * 32);
+    for (int r = 0; r < MR; ++r) {
+      const __m512bh a = pair_bcast(qb + r * dhp + 2 * i);
+      for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_dpbf16_ps(acc[r][g], a, bk[g]);
     }
   }
   for (int r = 0; r < MR; ++r)
-    for (int g = 0; g < NG; ++g) _mm512_storeu_ps(S + r * ldS + (g0 + g) * 16, acc[r][g]);
+    for (int g = 0; g < NG; ++g) _mm512_storeu_ps(S + r * ldS + g * 16, acc[r][g]);
 }
 
 // o rows 0..MR-1 (o, ld ldo), channels 16 g0 .. 16 (g0 + NG) - 1 (those below dh), times
-// inv[r]: P rows (ld ldP) over the first `blocks` blocks of 16 key pairs, and Vv.
+// inv[r]: P rows (ld ldP) over the first `pairs` key pairs, and Vv (Layout::rows: a key
+// pair's row of dhp dwords).
 template <int MR, int NG>
-inline void o_tile(const uint16_t* P, int64_t ldP, const uint16_t* vv, int64_t groups, int64_t g0,
-                   int64_t blocks, const float* inv, float* o, int64_t ldo, int64_t dh) {
-  if (blocks < 1) __builtin_unreachable();  // rows() calls it with keys only
+inline void o_tile(const uint16_t* P, int64_t ldP, const uint16_t* vv, int64_t dhp, int64_t g0,
+                   int64_t pairs, const float* inv, float* o, int64_t ldo, int64_t dh) {
+  if (pairs < 1) __builtin_unreachable();  // rows() calls it with keys only
   __m512 acc[MR][NG];
   for (int r = 0; r < MR; ++r)
     for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_setzero_ps();
-  for (int64_t pb = 0; pb < blocks; ++pb) {
-    const uint16_t* vt = vv + (pb * groups + g0) * 512;
-    const uint16_t* pp = P + pb * 32;
-    for (int i = 0; i < 16; ++i) {  // key pair 16 pb + i
-      __m512bh bv[NG];
-      for (int g = 0; g < NG; ++g) bv[g] = (__m512bh)_mm512_loadu_si512(vt + g * 512 + i * 32);
-      for (int r = 0; r < MR; ++r) {
-        const __m512bh a = pair_bcast(pp + r * ldP + 2 * i);
-        for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_dpbf16_ps(acc[r][g], a, bv[g]);
-      }
+  const uint16_t* vt = vv + g0 * 32;
+  for (int64_t i = 0; i < pairs; ++i) {
+    __m512bh bv[NG];
+    for (int g = 0; g < NG; ++g) bv[g] = (__m512bh)_mm512_loadu_si512(vt + i * 2 * dhp + g * 32);
+    for (int r = 0; r < MR; ++r) {
+      const __m512bh a = pair_bcast(P + r * ldP + 2 * i);
+      for (int g = 0; g < NG; ++g) acc[r][g] = _mm512_dpbf16_ps(acc[r][g], a, bv[g]);
     }
   }
   for (int r = 0; r < MR; ++r) {
@@ -89,19 +87,21 @@ inline void o_tile(const uint16_t* P, int64_t ldP, const uint16_t* vv, int64_t g
 
 // Query rows n .. n + MR - 1 of item b, head h (Kv, Vv of the head packed in s).
 template <int MR>
-void rows(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, int64_t n, int64_t nk,
+void rows(const AttnDesc& d, float* o, int64_t b, int64_t h, int64_t n0, int64_t n, int64_t nk,
           int64_t nkp, int64_t dhp, Scratch& s) {
-  uint16_t* qb = s.qb.data();
-  pack_q(d, q, b, h, n, MR, MR, dhp, qb);
+  const uint16_t* qb = s.qb.data() + (n - n0) * dhp;  // packed by task()
   const int64_t maxlim = d.causal ? std::min(nk, n + MR) : nk;
   const int64_t kr = round_up(maxlim, 32);  // keys computed
   float* S = s.s.data();
   uint16_t* P = s.p.data();
   const int64_t ldS = nkp, ldP = nkp;
-  // S = Qb K^T, 64 keys at a time (kr is a multiple of 32)
+  // S = Qb K^T, one block of 64 keys at a time (kr is a multiple of 32; a last block of 32
+  // keys is either the packed one, or the first half of a block of 64 when causal)
   int64_t j0 = 0;
-  for (; j0 + 64 <= kr; j0 += 64) s_tile<MR, 4>(qb, dhp, s.kv.data(), j0 / 16, S, ldS);
-  if (j0 < kr) s_tile<MR, 2>(qb, dhp, s.kv.data(), j0 / 16, S, ldS);
+  const uint16_t* kv = s.kv.data();
+  for (; j0 + 64 <= kr; j0 += 64) s_tile<MR, 4>(qb, dhp, kv + j0 * dhp, 128, S + j0, ldS);
+  if (j0 < kr)
+    s_tile<MR, 2>(qb, dhp, kv + j0 * dhp, 2 * std::min<int64_t>(64, nkp - j0), S + j0, ldS);
   // softmax per row: P = bf16(2^(t - m)), inv = 1 / sum P
   float inv[MR];
   for (int i = 0; i < MR; ++i) {
@@ -117,8 +117,8 @@ void rows(const AttnDesc& d, const float* q, float* o, int64_t b, int64_t h, int
   }
   int64_t g0 = 0;
   for (; g0 + 4 <= groups; g0 += 4)
-    o_tile<MR, 4>(P, ldP, s.vv.data(), groups, g0, kr / 32, inv, orow, d.ldo, d.dh);
-  if (g0 < groups) o_tile<MR, 2>(P, ldP, s.vv.data(), groups, g0, kr / 32, inv, orow, d.ldo, d.dh);
+    o_tile<MR, 4>(P, ldP, s.vv.data(), dhp, g0, kr / 2, inv, orow, d.ldo, d.dh);
+  if (g0 < groups) o_tile<MR, 2>(P, ldP, s.vv.data(), dhp, g0, kr / 2, inv, orow, d.ldo, d.dh);
 }
 
 // rows<rem>(args) for the last rem < kMR rows (none when rem is 0), unrolled at compile time.
@@ -134,18 +134,19 @@ void rows_upto(int64_t rem, Args&... args) {
 void task(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
           const int32_t* kv_valid, int64_t b, int64_t h, int64_t n0, int64_t n1) {
   Scratch& s = scratch();
-  const int64_t nk = pack_head(d, k, v, kv_valid, b, h, s);
+  const int64_t nk = pack_head(d, k, v, kv_valid, b, h, s, Layout::rows);
   const int64_t nkp = round_up(nk, 32), dhp = round_up(d.dh, 32);
+  pack_q(d, q, b, h, n0, n1 - n0, n1 - n0, dhp, s.qb.data());  // the task's rows, in one stream
   int64_t n = n0;
-  for (; n + kMR <= n1; n += kMR) rows<kMR>(d, q, o, b, h, n, nk, nkp, dhp, s);
-  rows_upto<kMR - 1>(n1 - n, d, q, o, b, h, n, nk, nkp, dhp, s);
+  for (; n + kMR <= n1; n += kMR) rows<kMR>(d, o, b, h, n0, n, nk, nkp, dhp, s);
+  rows_upto<kMR - 1>(n1 - n, d, o, b, h, n0, n, nk, nkp, dhp, s);
 }
 }  // namespace
 
 void bf16_attention_6x4v_avx512bf16(const AttnDesc& d, const float* q, const float* k,
                                     const float* v, float* o, const int32_t* kv_valid) {
   run_tasks(
-      d, kMR, [&] { scratch().prepare(d, kMR); },
+      d, kMR, [&] { scratch().prepare(d, kMR, d.Nq); },
       [&](int64_t b, int64_t h, int64_t n0, int64_t n1) {
         task(d, q, k, v, o, kv_valid, b, h, n0, n1);
       },

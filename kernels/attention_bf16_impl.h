@@ -2,15 +2,21 @@
 // both built with AVX512-BF16): what they share, so that both compute the same thing
 // (kernels.h, AttnDesc::bf16) and differ only in how the two products run.
 // Per task (item b, head h, query rows n0..n1): K and V of the head are rounded to bf16
-// (nearest even) and packed once into thread-local scratch, in the pair layout that
-// TDPBF16PS reads as B tiles and VDPBF16PS reads one row at a time (nkp = valid keys rounded
-// up to 32, dhp = dh rounded up to 32, zero pads):
-//   Kv: per 16 keys and 32 head channels, a 16 x 16 tile of channel pairs:
-//       Kv[pair][key] = (k[key][2 pair], k[key][2 pair + 1])        (S = Q K^T)
-//       at kv + ((key / 16) chunks + pair / 16) 512 + (pair % 16) 32 + 2 (key % 16)
-//   Vv: per 32 keys and 16 channels, a 16 x 16 tile of key pairs:
-//       Vv[pair][c] = (v[2 pair][c], v[2 pair + 1][c])              (O = P V)
-//       at vv + ((pair / 16) groups + c / 16) 512 + (pair % 16) 32 + 2 (c % 16)
+// (nearest even) and packed once into thread-local scratch, as pairs of bf16 in a dword, in
+// the layout each kernel's product reads (nkp = valid keys rounded up to 32, dhp = dh rounded
+// up to 32, zero pads):
+//   Kv[pair][key] = (k[key][2 pair], k[key][2 pair + 1])           (S = Q K^T)
+//   Vv[pair][c]   = (v[2 pair][c], v[2 pair + 1][c])                 (O = P V)
+// in one of two layouts:
+//   Layout::tiles (AMX): 16 x 16 dword tiles, per 16 keys and 32 channels for Kv, per 32 keys
+//       and 16 channels for Vv:
+//       Kv at kv + ((key / 16) chunks + pair / 16) 512 + (pair % 16) 32 + 2 (key % 16)
+//       Vv at vv + ((pair / 16) groups + c / 16) 512 + (pair % 16) 32 + 2 (c % 16)
+//   Layout::rows (VDPBF16PS): a pair's dwords in one run, so that each step of a product
+//       reads consecutive bytes and the whole operand streams from L2 in order. Kv per block
+//       of 64 keys (the last may hold 32: nb keys), Vv as one row of dhp dwords per key pair:
+//       Kv at kv + (key / 64) 64 dhp + pair 2 nb + 2 (key % 64)
+//       Vv at vv + pair 2 dhp + 2 c
 // (chunks = dhp / 32, groups = dhp / 16). Then per block of query rows:
 //   Qb  = bf16(q rows) (rows x dhp), S = Qb Kv in f32 over the keys any row may see,
 //   per row i, in f32 (base-2 logits, t = S scale log2(e)): m_i = max over the row's
@@ -55,12 +61,13 @@ struct Scratch {
   static void fit(std::vector<T>& v, size_t n) {
     ::tmo::k::detail::grow_scratch(v, n);
   }
-  // Sized for any task of d: later calls allocate nothing.
-  void prepare(const AttnDesc& d, int64_t rows) {
+  // Sized for any task of d (blocks of `rows` query rows, Qb for q_rows of them at once):
+  // later calls allocate nothing.
+  void prepare(const AttnDesc& d, int64_t rows, int64_t q_rows) {
     const size_t nkp = size_t(round_up(d.Nk, 32)), dhp = size_t(round_up(d.dh, 32));
     fit(kv, nkp * dhp);
     fit(vv, nkp * dhp);
-    fit(qb, size_t(rows) * dhp);
+    fit(qb, size_t(q_rows) * dhp);
     fit(p, size_t(rows) * nkp);
     fit(s, size_t(rows) * nkp);
   }
@@ -98,27 +105,39 @@ inline void transpose16(__m512i r[16]) {
   for (int i = 0; i < 16; ++i) r[i] = t[i];
 }
 
+enum class Layout { tiles, rows };
+
 // Kv (layout above) from nk key rows (ld ldk), keys nk..nkp-1 zero: per 16 keys and 32
 // channels, the keys' 16 dwords (channel pairs) transposed in registers.
 inline void pack_k(const float* k, int64_t ldk, int64_t nk, int64_t nkp, int64_t dh, int64_t dhp,
-                   uint16_t* kv) {
+                   uint16_t* kv, Layout layout) {
   const int64_t chunks = dhp / 32;
   __m512i r[16];
   for (int64_t g = 0; g < nkp / 16; ++g)
     for (int64_t c = 0; c < chunks; ++c) {
       for (int64_t i = 0; i < 16; ++i) {
         const int64_t key = g * 16 + i;
+        // the rows lie ldk apart (a slice of the fused QKV rows): fetch the next group's ahead
+        if (key + 16 < nk)
+          for (int64_t x = c * 32; x < std::min(dh, c * 32 + 32); x += 16)
+            __builtin_prefetch(k + (key + 16) * ldk + x);
         r[i] = key < nk ? bf16x32(k + key * ldk + c * 32, dh - c * 32) : _mm512_setzero_si512();
       }
       transpose16(r);
-      uint16_t* tile = kv + (g * chunks + c) * 512;
-      for (int i = 0; i < 16; ++i) _mm512_storeu_si512(tile + i * 32, r[i]);
+      if (layout == Layout::tiles) {
+        uint16_t* tile = kv + (g * chunks + c) * 512;
+        for (int i = 0; i < 16; ++i) _mm512_storeu_si512(tile + i * 32, r[i]);
+      } else {
+        const int64_t blk = g / 4, nb = std::min<int64_t>(64, nkp - blk * 64);
+        uint16_t* row = kv + blk * 64 * dhp + (c * 16) * 2 * nb + (g % 4) * 32;
+        for (int i = 0; i < 16; ++i) _mm512_storeu_si512(row + i * 2 * nb, r[i]);
+      }
     }
 }
 
 // Vv (layout above) from nk value rows (ld ldv), keys nk..nkp-1 zero.
 inline void pack_v(const float* v, int64_t ldv, int64_t nk, int64_t nkp, int64_t dh, int64_t dhp,
-                   uint16_t* vv) {
+                   uint16_t* vv, Layout layout) {
   const int64_t groups = dhp / 16;
   // [a0..a15 | b0..b15] -> a0 b0 a1 b1 ...
   alignas(64) int16_t ix[32];
@@ -130,24 +149,27 @@ inline void pack_v(const float* v, int64_t ldv, int64_t nk, int64_t nkp, int64_t
   for (int64_t p = 0; p < nkp / 2; ++p) {
     const float* a = 2 * p < nk ? v + 2 * p * ldv : nullptr;
     const float* b = 2 * p + 1 < nk ? v + (2 * p + 1) * ldv : nullptr;
-    uint16_t* base = vv + (p / 16) * groups * 512 + (p % 16) * 32;
+    const bool tiles = layout == Layout::tiles;
+    uint16_t* base = tiles ? vv + (p / 16) * groups * 512 + (p % 16) * 32 : vv + p * 2 * dhp;
+    for (int64_t r = 2 * p + 8; r < std::min(2 * p + 10, nk); ++r)  // rows ldv apart: fetch ahead
+      for (int64_t c = 0; c < dh; c += 16) __builtin_prefetch(v + r * ldv + c);
     for (int64_t g = 0; g < groups; ++g) {
       const __mmask16 m = first_lanes(dh - g * 16);
       const __m512 lo = a ? _mm512_maskz_loadu_ps(m, a + g * 16) : _mm512_setzero_ps();
       const __m512 hi = b ? _mm512_maskz_loadu_ps(m, b + g * 16) : _mm512_setzero_ps();
       const __m512i x = _mm512_permutexvar_epi16(interleave, (__m512i)_mm512_cvtne2ps_pbh(hi, lo));
-      _mm512_storeu_si512(base + g * 512, x);
+      _mm512_storeu_si512(base + g * (tiles ? 512 : 32), x);
     }
   }
 }
 
 // Packs Kv and Vv of item b, head h into s; returns nk (the item's valid keys).
 inline int64_t pack_head(const AttnDesc& d, const float* k, const float* v, const int32_t* kv_valid,
-                         int64_t b, int64_t h, Scratch& s) {
+                         int64_t b, int64_t h, Scratch& s, Layout layout) {
   const int64_t nk = kv_valid ? std::clamp<int64_t>(kv_valid[b], 0, d.Nk) : d.Nk;
   const int64_t nkp = round_up(nk, 32), dhp = round_up(d.dh, 32);
-  pack_k(k + b * d.Nk * d.ldk + h * d.dh, d.ldk, nk, nkp, d.dh, dhp, s.kv.data());
-  pack_v(v + b * d.Nk * d.ldv + h * d.dh, d.ldv, nk, nkp, d.dh, dhp, s.vv.data());
+  pack_k(k + b * d.Nk * d.ldk + h * d.dh, d.ldk, nk, nkp, d.dh, dhp, s.kv.data(), layout);
+  pack_v(v + b * d.Nk * d.ldv + h * d.dh, d.ldv, nk, nkp, d.dh, dhp, s.vv.data(), layout);
   return nk;
 }
 
@@ -157,6 +179,8 @@ inline void pack_q(const AttnDesc& d, const float* q, int64_t b, int64_t h, int6
   const int64_t chunks = dhp / 32;
   for (int64_t i = 0; i < rows_out; ++i) {
     const float* qr = i < rows ? q + (b * d.Nq + n + i) * d.ldq + h * d.dh : nullptr;
+    if (i + 8 < rows)  // the rows lie ldq apart (a slice of the fused QKV rows): fetch ahead
+      for (int64_t c = 0; c < d.dh; c += 16) __builtin_prefetch(qr + 8 * d.ldq + c);
     for (int64_t c = 0; c < chunks; ++c)
       _mm512_storeu_si512(qb + i * dhp + c * 32,
                           qr ? bf16x32(qr + c * 32, d.dh - c * 32) : _mm512_setzero_si512());

@@ -567,7 +567,10 @@ TEST(Attention, Bf16KernelsMatchBf16Reference) {
                             {2, 1, 100, 3, 128, true, false, true, false},
                             {2, 37, 37, 2, 64, false, false, true, false},
                             {2, 100, 100, 2, 64, true, false, false, true, 20.f},
-                            {1, 37, 100, 2, 128, false, true, false, false, 40.f}};
+                            {1, 37, 100, 2, 128, false, true, false, false, 40.f},
+                            // Nk 70: 96 keys packed, a block of 64 and a last one of 32
+                            {2, 70, 70, 2, 64, true, true, true, false},
+                            {1, 45, 70, 2, 40, false, false, false, true}};
   const k::Isa saved = k::isa();
   const bool saved_amx = k::amx_enabled();
   const int saved_threads = omp_get_max_threads();
