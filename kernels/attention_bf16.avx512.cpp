@@ -4,7 +4,7 @@
 // products differ: VDPBF16PS on register tiles of MR <= 6 query rows, one row group at a time
 // (S, softmax and O of 6 rows before the next 6, so S and P stay in L1):
 //   S[i][key] = sum over channel pairs of Qb[i][pair] . Kv[pair][key]
-//               a tile of MR rows x NG (4, or 2 at the end) vectors of 16 keys; per pair,
+//               a tile of MR rows x NG (4, or 1 to 3 at the end) vectors of 16 keys; per pair,
 //               one broadcast dword of Qb per row and NG vectors of one run of Kv;
 //   O[i][c]   = sum over key pairs of P[i][pair] . Vv[pair][c]
 //               MR rows x NG vectors of 16 channels, P broadcast one key pair at a time.
@@ -91,24 +91,41 @@ void rows(const AttnDesc& d, float* o, int64_t b, int64_t h, int64_t n0, int64_t
           int64_t nkp, int64_t dhp, Scratch& s) {
   const uint16_t* qb = s.qb.data() + (n - n0) * dhp;  // packed by task()
   const int64_t maxlim = d.causal ? std::min(nk, n + MR) : nk;
-  const int64_t kr = round_up(maxlim, 32);  // keys computed
+  const int64_t kr = round_up(maxlim, 32);  // keys given a weight P (0 past a row's keys)
   float* S = s.s.data();
   uint16_t* P = s.p.data();
   const int64_t ldS = nkp, ldP = nkp;
-  // S = Qb K^T, one block of 64 keys at a time (kr is a multiple of 32; a last block of 32
-  // keys is either the packed one, or the first half of a block of 64 when causal)
+  // S = Qb K^T over the keys any row sees, rounded up to 16: one block of 64 keys at a time,
+  // then 16 to 48 keys of the last block (its own nb keys per pair, or 64 when causal)
   int64_t j0 = 0;
   const uint16_t* kv = s.kv.data();
-  for (; j0 + 64 <= kr; j0 += 64) s_tile<MR, 4>(qb, dhp, kv + j0 * dhp, 128, S + j0, ldS);
-  if (j0 < kr)
-    s_tile<MR, 2>(qb, dhp, kv + j0 * dhp, 2 * std::min<int64_t>(64, nkp - j0), S + j0, ldS);
+  for (; j0 + 64 <= maxlim; j0 += 64) s_tile<MR, 4>(qb, dhp, kv + j0 * dhp, 128, S + j0, ldS);
+  if (j0 < maxlim) {
+    const int64_t ldp = 2 * std::min<int64_t>(64, nkp - j0);
+    const uint16_t* kb = kv + j0 * dhp;
+    switch ((maxlim - j0 + 15) / 16) {
+      case 1:
+        s_tile<MR, 1>(qb, dhp, kb, ldp, S + j0, ldS);
+        break;
+      case 2:
+        s_tile<MR, 2>(qb, dhp, kb, ldp, S + j0, ldS);
+        break;
+      case 3:
+        s_tile<MR, 3>(qb, dhp, kb, ldp, S + j0, ldS);
+        break;
+      default:
+        s_tile<MR, 4>(qb, dhp, kb, ldp, S + j0, ldS);
+    }
+  }
   // softmax per row: P = bf16(2^(t - m)), inv = 1 / sum P
   float inv[MR];
   for (int i = 0; i < MR; ++i) {
     const int64_t lim = d.causal ? std::min(nk, n + i + 1) : nk;
     inv[i] = softmax_row_bf16(d, S + i * ldS, P + i * ldP, lim, kr);
   }
-  // O = P V, 64 channels at a time (dhp / 16 groups, an even number); no key: O = 0
+  // O = P V over the key pairs any row sees, 64 channels at a time (dhp / 16 groups, an even
+  // number); no key: O = 0
+  const int64_t pairs = (maxlim + 1) / 2;
   const int64_t groups = dhp / 16;
   float* orow = o + (b * d.Nq + n) * d.ldo + h * d.dh;
   if (kr == 0) {
@@ -117,8 +134,8 @@ void rows(const AttnDesc& d, float* o, int64_t b, int64_t h, int64_t n0, int64_t
   }
   int64_t g0 = 0;
   for (; g0 + 4 <= groups; g0 += 4)
-    o_tile<MR, 4>(P, ldP, s.vv.data(), dhp, g0, kr / 2, inv, orow, d.ldo, d.dh);
-  if (g0 < groups) o_tile<MR, 2>(P, ldP, s.vv.data(), dhp, g0, kr / 2, inv, orow, d.ldo, d.dh);
+    o_tile<MR, 4>(P, ldP, s.vv.data(), dhp, g0, pairs, inv, orow, d.ldo, d.dh);
+  if (g0 < groups) o_tile<MR, 2>(P, ldP, s.vv.data(), dhp, g0, pairs, inv, orow, d.ldo, d.dh);
 }
 
 // rows<rem>(args) for the last rem < kMR rows (none when rem is 0), unrolled at compile time.
