@@ -146,10 +146,10 @@ inline void pack_v(const float* v, int64_t ldv, int64_t nk, int64_t nkp, int64_t
     ix[2 * i + 1] = int16_t(16 + i);
   }
   const __m512i interleave = _mm512_load_si512(ix);
+  const bool tiles = layout == Layout::tiles;
   for (int64_t p = 0; p < nkp / 2; ++p) {
     const float* a = 2 * p < nk ? v + 2 * p * ldv : nullptr;
     const float* b = 2 * p + 1 < nk ? v + (2 * p + 1) * ldv : nullptr;
-    const bool tiles = layout == Layout::tiles;
     uint16_t* base = tiles ? vv + (p / 16) * groups * 512 + (p % 16) * 32 : vv + p * 2 * dhp;
     for (int64_t r = 2 * p + 8; r < std::min(2 * p + 10, nk); ++r)  // rows ldv apart: fetch ahead
       for (int64_t c = 0; c < dh; c += 16) __builtin_prefetch(v + r * ldv + c);
