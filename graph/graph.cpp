@@ -176,11 +176,12 @@ TId Graph::layernorm(TId x, const float* gamma, const float* beta, float eps,
 }
 
 // AdaLN: layernorm (no affine) and modulate (and silu) nodes, fused into one adaln.
-TId Graph::adaln(TId x, TId ss, Dim rows_per_item, float eps, bool silu, const std::string& name) {
+TId Graph::adaln(TId x, TId ss, Dim rows_per_item, float eps, bool silu, const std::string& name,
+                 int64_t repeat) {
   const std::string nm = name.empty() ? "adaln" : name;
   check_dim(rows_per_item, nm + ": rows_per_item");
   TId ln = layernorm(x, nullptr, nullptr, eps, nm + ".ln");
-  TId y = add_op({ln, ss}, ModulateP{rows_per_item}, nm);
+  TId y = add_op({ln, ss}, ModulateP{rows_per_item, repeat}, nm);
   return silu ? act(y, k::Act::silu, nm + ".silu") : y;
 }
 
@@ -213,8 +214,14 @@ TId Graph::split_sum(TId X, int64_t B, Dim T, const std::string& name) {
   return add_op({X}, SplitSumP{{B, T, 0}}, name);
 }
 
-TId Graph::zero_padded(TId x, int64_t items, Dim T, IntSlot valid, const std::string& name) {
-  return add_op({x}, ZeroPaddedP{items, T, valid}, name);
+TId Graph::zero_padded(TId x, int64_t items, Dim T, IntSlot valid, const std::string& name,
+                       int64_t repeat) {
+  return add_op({x}, ZeroPaddedP{items, T, valid, repeat}, name);
+}
+
+TId Graph::zero_padded(const std::vector<TId>& xs, int64_t items, Dim T, IntSlot valid,
+                       const std::string& name) {
+  return add_op(xs, ZeroPaddedP{items, T, valid, int64_t(xs.size())}, name);
 }
 
 TId Graph::conv1d(TId x, int64_t items, Dim T, const float* W, int64_t Cout, int64_t Kw,

@@ -91,8 +91,10 @@ class Graph {
   TId layernorm(TId x, const float* gamma, const float* beta, float eps,
                 const std::string& name = "");
   // AdaLN: LN(x; no affine, eps) * (1 + ss[item, :C]) + ss[item, C:2C], item = row / rows_per_item.
-  // Emitted as layernorm + modulate (+ act silu); fused into adaln.
-  TId adaln(TId x, TId ss, Dim rows_per_item, float eps, bool silu, const std::string& name = "");
+  // Emitted as layernorm + modulate (+ act silu); fused into adaln. repeat > 1: x stacks
+  // `repeat` batches that share ss (item = (row / rows_per_item) mod ss.rows).
+  TId adaln(TId x, TId ss, Dim rows_per_item, float eps, bool silu, const std::string& name = "",
+            int64_t repeat = 1);
   TId groupnorm(TId x, int64_t groups, const float* gamma, const float* beta, float eps,
                 const std::string& name = "");
   TId mul_act(TId x, TId gate, k::Act a, const std::string& name = "");
@@ -106,7 +108,13 @@ class Graph {
   TId interleave(TId a, TId b, int64_t B, Dim T, const std::string& name = "");
   // X (B*2T, 2C) -> (2*B*T, C): rows [0, BT) = a', [BT, 2BT) = b'
   TId split_sum(TId X, int64_t B, Dim T, const std::string& name = "");
-  TId zero_padded(TId x, int64_t items, Dim T, IntSlot valid, const std::string& name = "");
+  // x (items*T, C): rows t >= valid[item] zeroed, into a new tensor. repeat > 1: x stacks
+  // `repeat` such batches sharing the valid lengths.
+  TId zero_padded(TId x, int64_t items, Dim T, IntSlot valid, const std::string& name = "",
+                  int64_t repeat = 1);
+  // The same over xs (items*T rows each), stacked in order into one (xs.size()*items*T, C).
+  TId zero_padded(const std::vector<TId>& xs, int64_t items, Dim T, IntSlot valid,
+                  const std::string& name = "");
   // x (items*T, Cin) -> (items*T, Cout); W (Cout, Cin, Kw)
   TId conv1d(TId x, int64_t items, Dim T, const float* W, int64_t Cout, int64_t Kw, int64_t dil,
              const float* bias, k::Act act, TId residual = -1, const std::string& name = "");

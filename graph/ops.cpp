@@ -144,34 +144,47 @@ void layernorm_run(const Exec& e, const Node& n, NodeKernels&) {
   k::layernorm(a.in(0), a.ld(0), a.y, a.yo.ld, a.yo.rows, a.yo.cols, p.gamma, p.beta, p.eps);
 }
 
-// x (items * rows_per_item, C), ss (items, 2C)
-Shape modulated_shape(const Graph& g, const std::vector<TId>& in, Dim rows_per_item,
+// x (repeat * items * rows_per_item, C), ss (items, 2C)
+Shape modulated_shape(const Graph& g, const std::vector<TId>& in, Dim rows_per_item, int64_t repeat,
                       const std::string& nm) {
   g.check_dim(rows_per_item, nm + ": rows_per_item");
+  require(repeat >= 1, nm + ": repeat must be positive");
   const Tensor &x = T(g, in, 0), &st = T(g, in, 1);
-  require(!st.sym_rows.depends_on_t() && st.sym_rows.c * rows_per_item == x.sym_rows &&
+  require(!st.sym_rows.depends_on_t() && st.sym_rows.c * repeat * rows_per_item == x.sym_rows &&
               st.cols == 2 * x.cols,
-          nm + ": scale/shift must be (items, 2C), rows = items x rows_per_item");
+          nm + ": scale/shift must be (items, 2C), rows = repeat x items x rows_per_item");
   return same_as(x);
+}
+// Runs f(x, y, rows) once per stacked batch: each batch of x sees ss from its first row.
+template <class F>
+void per_repeat(const Args& a, int64_t repeat, F f) {
+  const int64_t rows = a.yo.rows / repeat;
+  for (int64_t r = 0; r < repeat; ++r)
+    f(a.in(0) + r * rows * a.ld(0), a.y + r * rows * a.yo.ld, rows);
 }
 Shape modulate_shape(const Graph& g, const std::vector<TId>& in, ModulateP& p,
                      const std::string& nm) {
-  return modulated_shape(g, in, p.rows_per_item, nm);
+  return modulated_shape(g, in, p.rows_per_item, p.repeat, nm);
 }
 void modulate_run(const Exec& e, const Node& n, NodeKernels&) {
   Args a(e, n);
-  k::modulate(a.in(0), a.ld(0), a.y, a.yo.ld, a.yo.rows, a.yo.cols,
-              n.as<ModulateP>().rows_per_item.at(e.frames), a.in(1), a.ld(1));
+  const auto& p = n.as<ModulateP>();
+  per_repeat(a, p.repeat, [&](const float* x, float* y, int64_t rows) {
+    k::modulate(x, a.ld(0), y, a.yo.ld, rows, a.yo.cols, p.rows_per_item.at(e.frames), a.in(1),
+                a.ld(1));
+  });
 }
 
 Shape adaln_shape(const Graph& g, const std::vector<TId>& in, AdaLnP& p, const std::string& nm) {
-  return modulated_shape(g, in, p.rows_per_item, nm);
+  return modulated_shape(g, in, p.rows_per_item, p.repeat, nm);
 }
 void adaln_run(const Exec& e, const Node& n, NodeKernels&) {
   Args a(e, n);
   const auto& p = n.as<AdaLnP>();
-  k::adaln(a.in(0), a.ld(0), a.y, a.yo.ld, a.yo.rows, a.yo.cols, p.rows_per_item.at(e.frames),
-           a.in(1), a.ld(1), p.eps, p.silu);
+  per_repeat(a, p.repeat, [&](const float* x, float* y, int64_t rows) {
+    k::adaln(x, a.ld(0), y, a.yo.ld, rows, a.yo.cols, p.rows_per_item.at(e.frames), a.in(1),
+             a.ld(1), p.eps, p.silu);
+  });
 }
 
 Shape groupnorm_shape(const Graph& g, const std::vector<TId>& in, GroupNormP& p,
@@ -299,14 +312,25 @@ void split_sum_interleave_run(const Exec& e, const Node& n, NodeKernels&) {
 Shape zero_padded_shape(const Graph& g, const std::vector<TId>& in, ZeroPaddedP& p,
                         const std::string&) {
   g.check_dim(p.T, "zero_padded: T");
-  require(T(g, in, 0).sym_rows == p.items * p.T, "zero_padded: rows must be items x T");
-  return same_as(T(g, in, 0));
+  require(p.repeat >= 1 && (in.size() == 1 || int64_t(in.size()) == p.repeat),
+          "zero_padded: one input, or one per repeat");
+  const int64_t per_input = in.size() == 1 ? p.repeat : 1;
+  for (size_t i = 0; i < in.size(); ++i)
+    require(
+        T(g, in, i).sym_rows == per_input * p.items * p.T && T(g, in, i).cols == T(g, in, 0).cols,
+        "zero_padded: rows must be (repeat x) items x T, columns alike");
+  return {p.repeat * p.items * p.T, T(g, in, 0).cols};
 }
 void zero_padded_run(const Exec& e, const Node& n, NodeKernels&) {
   Args a(e, n);
   const auto& p = n.as<ZeroPaddedP>();
-  k::zero_padded(a.in(0), a.ld(0), a.y, a.yo.ld, p.items, p.T.at(e.frames), a.yo.cols,
-                 e.slot(p.valid));
+  const int64_t Tn = p.T.at(e.frames), rows = p.items * Tn;
+  for (int64_t r = 0; r < p.repeat; ++r) {
+    const size_t j = n.in.size() == 1 ? 0 : size_t(r);
+    const float* x = a.in(j) + (n.in.size() == 1 ? r * rows * a.ld(0) : 0);
+    k::zero_padded(x, a.ld(j), a.y + r * rows * a.yo.ld, a.yo.ld, p.items, Tn, a.yo.cols,
+                   e.slot(p.valid));
+  }
 }
 
 // ---------------------------------------------------------------- convolutions
@@ -490,7 +514,7 @@ constexpr OpInfo kOps[] = {
     entry<SplitSumP, split_sum_shape>("split_sum", 1, 1, split_sum_run),
     entry<SplitSumInterleaveP, split_sum_interleave_shape>("split_sum_interleave", 1, 1,
                                                            split_sum_interleave_run),
-    entry<ZeroPaddedP, zero_padded_shape>("zero_padded", 1, 1, zero_padded_run),
+    entry<ZeroPaddedP, zero_padded_shape>("zero_padded", 1, 8, zero_padded_run),
     entry<Conv1dP, conv1d_shape>("conv1d", 1, 2, conv1d_run, conv1d_flops, conv1d_label,
                                  conv1d_compile),
     entry<DwConvP, dwconv_shape>("dwconv", 1, 1, dwconv_run),

@@ -79,15 +79,19 @@ struct LayerNormP {  // [x]
   const float* beta = nullptr;
   float eps = 0;
 };
+// x holds `repeat` stacked batches of items that share ss (LPA's two persons, stacked):
+// row r is item (r / rows_per_item) mod items.
 struct ModulateP {  // [x, ss (items, 2C)]
   static constexpr Op kOp = Op::modulate;
   Dim rows_per_item = 1;
+  int64_t repeat = 1;
 };
 struct AdaLnP {  // [x, ss] (fusion of layernorm + modulate (+ silu))
   static constexpr Op kOp = Op::adaln;
   Dim rows_per_item = 1;
   float eps = 0;
   bool silu = false;
+  int64_t repeat = 1;
 };
 struct GroupNormP {  // [x]
   static constexpr Op kOp = Op::groupnorm;
@@ -125,11 +129,14 @@ struct SplitSumP : SeqDims {  // [X]
 struct SplitSumInterleaveP : SeqDims {  // [X] (fusion of split_sum + interleave)
   static constexpr Op kOp = Op::split_sum_interleave;
 };
-struct ZeroPaddedP {  // [x]
+// [x] with repeat * items * T rows, or `repeat` inputs of items * T rows each, stacked in
+// order into the output: `repeat` batches of items that share the valid lengths.
+struct ZeroPaddedP {
   static constexpr Op kOp = Op::zero_padded;
   int64_t items = 1;
   Dim T = 1;
   IntSlot valid = IntSlot::valid;
+  int64_t repeat = 1;
 };
 struct Conv1dP {  // [x (, residual)]
   static constexpr Op kOp = Op::conv1d;

@@ -176,7 +176,8 @@ void Program::fuse() {
     if (lp.gamma || lp.beta || !single_use(ln.out)) continue;
     Node& md = nodes[only_consumer[ln.out]];
     if (md.op() != Op::modulate || md.in[0] != ln.out) continue;
-    ln.p = AdaLnP{md.as<ModulateP>().rows_per_item, lp.eps, false};
+    const ModulateP& mp = md.as<ModulateP>();
+    ln.p = AdaLnP{mp.rows_per_item, lp.eps, false, mp.repeat};
     ln.in.push_back(md.in[1]);
     ln.out = md.out;
     md.dead = true;

@@ -36,25 +36,27 @@ struct Ctx {
   }
 };
 
-// LPA's local branch on one person: ResConv1DBlock(s) of official-models.md.
+// LPA's local branch, ResConv1DBlock(s) of official-models.md, on both persons at once: the
+// persons share the weights, so a and b are stacked into one batch of 2B items (rows [0, BT)
+// person a, [BT, 2BT) person b) and every product runs at twice the rows.
 //   u = a (padded frames zeroed); h = [AdaLN + SiLU (blocks i > 0), padded frames zeroed] u;
 //   h = conv3(h); h = AdaLN + SiLU (h); h = conv1(h) + u
 // The second zeroing is ours: AdaLN + SiLU turns zero frames into silu(shift), which the k=3
 // convolution would carry into the last valid frame. With it, every pair of a mixed-length
 // batch sees true zero padding, as when run alone; with all frames valid (inference) it is a
 // no-op, so the official numbers are unchanged.
-g::TId lpa_local(Ctx& x, const LpaW& w, const std::string& p, int block, g::TId a, g::TId ss1,
-                 g::TId ss2) {
+g::TId lpa_local(Ctx& x, const LpaW& w, const std::string& p, int block, g::TId a, g::TId b,
+                 g::TId ss1, g::TId ss2) {
   const int64_t C = x.c.latent_dim;
-  g::TId u = x.G.zero_padded(a, x.B, x.T, g::IntSlot::valid, p + "zero_padded");
+  g::TId u = x.G.zero_padded({a, b}, x.B, x.T, g::IntSlot::valid, p + "zero_padded");
   g::TId h = u;
   if (block > 0) {
-    h = x.G.adaln(u, ss1, x.T, kAdaEps, true, p + "norm1");
-    h = x.G.zero_padded(h, x.B, x.T, g::IntSlot::valid, p + "norm1.zero_padded");
+    h = x.G.adaln(u, ss1, x.T, kAdaEps, true, p + "norm1", 2);
+    h = x.G.zero_padded(h, x.B, x.T, g::IntSlot::valid, p + "norm1.zero_padded", 2);
   }
-  h = x.G.conv1d(h, x.B, x.T, w.conv1.w, C, 3, 1, w.conv1.b, k::Act::none, -1, p + "conv1");
-  h = x.G.adaln(h, ss2, x.T, kAdaEps, true, p + "norm2");
-  return x.G.conv1d(h, x.B, x.T, w.conv2.w, C, 1, 1, w.conv2.b, k::Act::none, u, p + "conv2");
+  h = x.G.conv1d(h, 2 * x.B, x.T, w.conv1.w, C, 3, 1, w.conv1.b, k::Act::none, -1, p + "conv1");
+  h = x.G.adaln(h, ss2, x.T, kAdaEps, true, p + "norm2", 2);
+  return x.G.conv1d(h, 2 * x.B, x.T, w.conv2.w, C, 1, 1, w.conv2.b, k::Act::none, u, p + "conv2");
 }
 
 // Transformer mixer: h1 = X + MHA(AdaLN(X)), add_zero_attn, key padding over 2*valid rows.
@@ -168,7 +170,7 @@ g::TId ffn_transformer(Ctx& x, const FfnW& w, const std::string& nm, g::TId Y, g
 
 // TIMotion block i on (a, b):
 //   X = interleave(a, b); h1 = mixer(X) (residual inside)
-//   LPA: g = split_sum(h1); l = local(a), local(b); f = linear(cat(g, l)); Y = interleave(f)
+//   LPA: g = split_sum(h1); l = local(a, b); f = linear(cat(g, l)); Y = interleave(f_a, f_b)
 //   out = Y + FFN(AdaLN(Y)); (a', b') = split_sum(out)
 void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b) {
   const ModelConfig& c = model_->config();
@@ -188,16 +190,12 @@ void Denoiser::build_timotion(g::Graph& G, g::TId& a, g::TId& b) {
       const std::string cp = p + "conv.blocks.0.";
       g::TId ss1 = i > 0 ? x.ada_ss(w.lpa.norm1, cp + "norm1.", C) : -1;
       g::TId ss2 = x.ada_ss(w.lpa.norm2, cp + "norm2.", C);
-      g::TId la = lpa_local(x, w.lpa, cp, int(i), a, ss1, ss2);
-      g::TId lb = lpa_local(x, w.lpa, cp, int(i), b, ss1, ss2);
-      g::TId f[2];
-      for (int s = 0; s < 2; ++s) {
-        std::string nm = p + (s ? "lpa.f_b" : "lpa.f_a");
-        g::TId gp = G.view(gs, s * BT, BT, 0, C);
-        f[s] = x.linear(gp, w.lpa.global, C, k::Act::none, -1, nm + ".global");
-        f[s] = x.linear(s ? lb : la, w.lpa.local, C, k::Act::none, f[s], nm + ".local");
-      }
-      Y = G.interleave(f[0], f[1], B_, T, p + "lpa.interleave");
+      // f = [g | l] W^T as g Wg^T + l Wl^T, both persons stacked (rows a then b)
+      g::TId l = lpa_local(x, w.lpa, cp, int(i), a, b, ss1, ss2);
+      g::TId f = x.linear(gs, w.lpa.global, C, k::Act::none, -1, p + "lpa.f.global");
+      f = x.linear(l, w.lpa.local, C, k::Act::none, f, p + "lpa.f.local");
+      Y = G.interleave(G.view(f, 0, BT, 0, C), G.view(f, BT, BT, 0, C), B_, T,
+                       p + "lpa.interleave");
     }
     g::TId out = c.mixer == Mixer::rwkv
                      ? ffn_rwkv(x, w.rwkv_ffn, p, Y)

@@ -149,6 +149,60 @@ TEST(Graph, SplitSumInterleaveFusion) {
     }
 }
 
+// Two persons stacked into one batch (LPA's local branch): zero_padded over [a; b] and then
+// over the stacked tensor, AdaLN with scale/shift shared by the stacked batches, fused and
+// not. Checked against the double reference applied to each person alone, with valid lengths
+// below T (padded rows must be zero in both halves) and different scale/shift per item.
+TEST(Graph, StackedBatchesShareScaleShiftAndLengths) {
+  for (int64_t B : {1, 3})
+    for (int64_t T : {1, 6}) {
+      const int64_t C = 9, BT = B * T;
+      std::vector<float> xa = rnd(size_t(BT * C), 11), xb = rnd(size_t(BT * C), 12),
+                         ss = rnd(size_t(B * 2 * C), 13, 0.5f);
+      std::vector<int32_t> valid(static_cast<size_t>(B));
+      for (int64_t i = 0; i < B; ++i) valid[size_t(i)] = int32_t(std::max<int64_t>(1, T - i));
+      for (bool silu : {false, true})
+        for (int f = 0; f < 2; ++f) {
+          auto G = std::make_shared<g::Graph>();
+          g::TId a = G->input("a", BT, C), b = G->input("b", BT, C);
+          g::TId s = G->constant("ss", ss, B, 2 * C);
+          g::TId u = G->zero_padded({a, b}, B, T, g::IntSlot::valid, "u");
+          g::TId h = G->adaln(u, s, T, 1e-6f, silu, "h", 2);
+          g::TId z = G->zero_padded(h, B, T, g::IntSlot::valid, "z", 2);
+          G->mark_output(u);
+          G->mark_output(z);
+          g::CompileOptions o;
+          o.fuse = f == 1;
+          g::Program p(G, o);
+          EXPECT_EQ(p.check_plan(), "");
+          p.set_ints(g::IntSlot::valid, valid.data(), valid.size());
+          std::copy(xa.begin(), xa.end(), p.data(a));
+          std::copy(xb.begin(), xb.end(), p.data(b));
+          p.run();
+          ASSERT_EQ(p.tensor(z).rows, 2 * BT);
+          for (int person = 0; person < 2; ++person) {
+            std::vector<float> x0 = person ? xb : xa;
+            for (int64_t r = 0; r < BT; ++r)
+              if (r % T >= valid[size_t(r / T)])
+                std::fill(x0.begin() + r * C, x0.begin() + (r + 1) * C, 0.0f);
+            std::vector<float> ref =
+                tmo::test::ref_adaln(x0.data(), C, BT, C, T, ss.data(), 2 * C, 1e-6, silu);
+            for (int64_t r = 0; r < BT; ++r) {
+              const bool pad = r % T >= valid[size_t(r / T)];
+              const float* ur = p.data(u) + (person * BT + r) * p.tensor(u).ld;
+              const float* zr = p.data(z) + (person * BT + r) * p.tensor(z).ld;
+              for (int64_t c = 0; c < C; ++c) {
+                EXPECT_EQ(ur[c], x0[size_t(r * C + c)]) << person << " " << r;
+                const float want = pad ? 0.0f : ref[size_t(r * C + c)];
+                EXPECT_NEAR(zr[c], want, 1e-5 * (1 + std::fabs(want)))
+                    << "B " << B << " T " << T << " person " << person << " row " << r;
+              }
+            }
+          }
+        }
+    }
+}
+
 // split_sum's a' read before the interleave (or directly) keeps the two ops.
 TEST(Graph, SplitSumInterleaveNotFusedWhenReadEarlier) {
   const int64_t B = 2, T = 3, C = 4, BT = B * T;
