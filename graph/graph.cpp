@@ -216,12 +216,12 @@ TId Graph::split_sum(TId X, int64_t B, Dim T, const std::string& name) {
 
 TId Graph::zero_padded(TId x, int64_t items, Dim T, IntSlot valid, const std::string& name,
                        int64_t repeat) {
-  return add_op({x}, ZeroPaddedP{items, T, valid, repeat}, name);
+  return add_op({x}, ZeroPaddedP{{items, T, valid, repeat}}, name);
 }
 
 TId Graph::zero_padded(const std::vector<TId>& xs, int64_t items, Dim T, IntSlot valid,
                        const std::string& name) {
-  return add_op(xs, ZeroPaddedP{items, T, valid, int64_t(xs.size())}, name);
+  return add_op(xs, ZeroPaddedP{{items, T, valid, int64_t(xs.size())}}, name);
 }
 
 TId Graph::conv1d(TId x, int64_t items, Dim T, const float* W, int64_t Cout, int64_t Kw,

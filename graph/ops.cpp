@@ -185,6 +185,16 @@ void adaln_run(const Exec& e, const Node& n, NodeKernels&) {
     k::adaln(x, a.ld(0), y, a.yo.ld, rows, a.yo.cols, p.rows_per_item.at(e.frames), a.in(1),
              a.ld(1), p.eps, p.silu);
   });
+  if (!p.zero_padded) return;
+  // zero_padded in place, on the rows past each item's valid length only (none at full length)
+  const int32_t* valid = e.slot(p.pad.valid);
+  if (!valid) return;
+  const int64_t Tn = p.pad.T.at(e.frames);
+  for (int64_t r = 0; r < p.pad.repeat; ++r)
+    for (int64_t b = 0; b < p.pad.items; ++b)
+      for (int64_t t = std::max<int64_t>(valid[b], 0); t < Tn; ++t)
+        std::memset(a.y + ((r * p.pad.items + b) * Tn + t) * a.yo.ld, 0,
+                    sizeof(float) * size_t(a.yo.cols));
 }
 
 Shape groupnorm_shape(const Graph& g, const std::vector<TId>& in, GroupNormP& p,

@@ -86,12 +86,21 @@ struct ModulateP {  // [x, ss (items, 2C)]
   Dim rows_per_item = 1;
   int64_t repeat = 1;
 };
-struct AdaLnP {  // [x, ss] (fusion of layernorm + modulate (+ silu))
+// zero_padded's parameters, ahead of ZeroPaddedP: an adaln may take them over (fusion).
+struct PadRows {
+  int64_t items = 1;
+  Dim T = 1;
+  IntSlot valid = IntSlot::valid;
+  int64_t repeat = 1;
+};
+struct AdaLnP {  // [x, ss] (fusion of layernorm + modulate (+ silu) (+ zero_padded))
   static constexpr Op kOp = Op::adaln;
   Dim rows_per_item = 1;
   float eps = 0;
   bool silu = false;
   int64_t repeat = 1;
+  bool zero_padded = false;  // then rows past the valid lengths of `pad` are set to 0 after
+  PadRows pad;
 };
 struct GroupNormP {  // [x]
   static constexpr Op kOp = Op::groupnorm;
@@ -131,12 +140,8 @@ struct SplitSumInterleaveP : SeqDims {  // [X] (fusion of split_sum + interleave
 };
 // [x] with repeat * items * T rows, or `repeat` inputs of items * T rows each, stacked in
 // order into the output: `repeat` batches of items that share the valid lengths.
-struct ZeroPaddedP {
+struct ZeroPaddedP : PadRows {
   static constexpr Op kOp = Op::zero_padded;
-  int64_t items = 1;
-  Dim T = 1;
-  IntSlot valid = IntSlot::valid;
-  int64_t repeat = 1;
 };
 struct Conv1dP {  // [x (, residual)]
   static constexpr Op kOp = Op::conv1d;

@@ -104,7 +104,8 @@ double Program::flops_per_run() const {
 // ---------------------------------------------------------------- fusion
 // Pass 1: matmul -> add_row (bias) -> act -> add (residual) becomes one matmul with a fused
 //         epilogue, when each intermediate has one consumer and is not an output.
-// Pass 2: layernorm (no affine) -> modulate -> act(silu) becomes adaln.
+// Pass 2: layernorm (no affine) -> modulate -> act(silu) becomes adaln, and a zero_padded of
+//         its output becomes part of it (the padded rows zeroed in place after).
 // Pass 3: split_sum -> interleave (one TIMotion block's output to the next one's input)
 //         becomes split_sum_interleave, X' = interleave(split_sum(X)) in one pass; a' and b'
 //         are no longer stored: every other view of them becomes a view of X' with twice its
@@ -177,7 +178,11 @@ void Program::fuse() {
     Node& md = nodes[only_consumer[ln.out]];
     if (md.op() != Op::modulate || md.in[0] != ln.out) continue;
     const ModulateP& mp = md.as<ModulateP>();
-    ln.p = AdaLnP{mp.rows_per_item, lp.eps, false, mp.repeat};
+    AdaLnP ap;
+    ap.rows_per_item = mp.rows_per_item;
+    ap.eps = lp.eps;
+    ap.repeat = mp.repeat;
+    ln.p = ap;
     ln.in.push_back(md.in[1]);
     ln.out = md.out;
     md.dead = true;
@@ -188,6 +193,18 @@ void Program::fuse() {
         ln.as<AdaLnP>().silu = true;
         ln.out = a.out;
         a.dead = true;
+        recount();
+      }
+    }
+    if (single_use(ln.out)) {
+      Node& z = nodes[only_consumer[ln.out]];
+      if (z.op() == Op::zero_padded && z.in.size() == 1 && z.in[0] == ln.out &&
+          ts[ln.out].ld == ts[z.out].ld) {
+        AdaLnP& ap = ln.as<AdaLnP>();
+        ap.zero_padded = true;
+        ap.pad = z.as<ZeroPaddedP>();
+        ln.out = z.out;
+        z.dead = true;
         recount();
       }
     }

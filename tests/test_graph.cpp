@@ -150,9 +150,10 @@ TEST(Graph, SplitSumInterleaveFusion) {
 }
 
 // Two persons stacked into one batch (LPA's local branch): zero_padded over [a; b] and then
-// over the stacked tensor, AdaLN with scale/shift shared by the stacked batches, fused and
-// not. Checked against the double reference applied to each person alone, with valid lengths
-// below T (padded rows must be zero in both halves) and different scale/shift per item.
+// over the stacked tensor, AdaLN with scale/shift shared by the stacked batches, fused (the
+// second zero_padded then part of the adaln) and not. Checked against the double reference applied
+// to each person alone, with valid lengths below T (padded rows must be zero in both halves) and
+// different scale/shift per item.
 TEST(Graph, StackedBatchesShareScaleShiftAndLengths) {
   for (int64_t B : {1, 3})
     for (int64_t T : {1, 6}) {
@@ -175,6 +176,8 @@ TEST(Graph, StackedBatchesShareScaleShiftAndLengths) {
           o.fuse = f == 1;
           g::Program p(G, o);
           EXPECT_EQ(p.check_plan(), "");
+          // fused: the second zeroing is done by the adaln (in place, after it)
+          EXPECT_EQ(p.dot().find("zero_padded\\nz\\n") == std::string::npos, f == 1);
           p.set_ints(g::IntSlot::valid, valid.data(), valid.size());
           std::copy(xa.begin(), xa.end(), p.data(a));
           std::copy(xb.begin(), xb.end(), p.data(b));
