@@ -77,15 +77,15 @@ void matmul_bf16_cold(benchmark::State& st) {
 }
 BENCHMARK(matmul_bf16_cold)->Args({840, 1024, 3072})->Args({840, 2048, 1024})->UseRealTime();
 
-// Names: matmul_f32/M/K/N, e.g. matmul_f32/840/1024/3072 (QKV with CFG batch 2).
+// Names: matmul_f32/M/K/N, e.g. matmul_f32/840/1024/3072 (QKV with CFG batch 2); 840/1536/512
+// and 840/512/512: LPA's k = 3 and k = 1 convolutions and f products (both persons stacked).
 #define TMO_MM_ARGS             \
   Args({840, 1024, 3072})       \
       ->Args({840, 1024, 1024}) \
       ->Args({840, 1024, 2048}) \
       ->Args({840, 2048, 1024}) \
-      ->Args({420, 1024, 512})  \
-      ->Args({420, 1536, 512})  \
-      ->Args({420, 512, 512})   \
+      ->Args({840, 1536, 512})  \
+      ->Args({840, 512, 512})   \
       ->UseRealTime()
 BENCHMARK(matmul_f32)->TMO_MM_ARGS;
 BENCHMARK(matmul_bf16)->TMO_MM_ARGS;
