@@ -7,7 +7,7 @@ largest difference.
 usage: /usr/bin/python3 perf/compare_pytorch.py --model transformer|intergen|rwkv|mamba
        [--frames 210] [--steps 50] [--cfg 3.5] [--threads 2] [--seed 0] [--batch 1]
        [--work DIR] [--timotion build/bin/timotion] [--no-cpp] [--precision fp32[,bf16]]
-       [--official DIR | --official-seconds S]
+       [--official DIR [--rounds N] | --official-seconds S]
 
 The PyTorch side is this project's reference (tools/reference/), not the official code: on the
 2-core AMD EPYC it ran slower than the official code (69.1 s against 54.4-60.4 s per TIMotion
@@ -17,6 +17,10 @@ official code itself first, in this run, with perf/time_official.py (same sizes,
 and threads); --official-seconds S gives that time instead, measured in the same session. The
 ratio against it is then printed too, as `speedup official/timotion`, and is the one to quote.
 --precision fp32,bf16 runs the C++ half once per precision, after the same PyTorch runs.
+--rounds N (with --official) repeats the official code's timing and the C++ runs N times,
+alternating (official, then timotion per precision; the reference once, in the first round),
+and prints every round's ratio and, per precision, their median: the machine's speed drifts
+by 10 % within minutes, and a single pair of runs minutes apart carries all of that drift.
 
 The C++ half: writes an official-layout Lightning checkpoint (work/model.ckpt), converts it with
 tools/convert_checkpoint.py if present, saves noise.npy / cond.npy and runs
@@ -132,6 +136,9 @@ def main():
     ap.add_argument("--precision", default="fp32",
                     help="timotion's matrix products: fp32, bf16, or both as fp32,bf16 (one C++ run each)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="with --official: N rounds of (official code, timotion per precision), alternating; "
+                         "every round's ratio and their median are printed")
     off = ap.add_mutually_exclusive_group()
     off.add_argument("--official", metavar="DIR",
                      help="checkout of the official repository: its own sampling is timed first, in this run")
@@ -147,6 +154,10 @@ def main():
         ap.error("--official: the official code has only the transformer (TIMotion) and intergen models")
     if a.official and a.batch != 1:
         ap.error("--official: the official sampling is timed at batch 1")
+    if a.rounds < 1 or a.rounds > 20:
+        ap.error("--rounds must be 1 to 20")
+    if a.rounds > 1 and not a.official:
+        ap.error("--rounds N > 1 needs --official DIR (each round times the official code again)")
     if any(v in os.environ for v in OPENBLAS_VARS):
         # the baseline was measured with both unset, for this command alone
         env = {k: v for k, v in os.environ.items() if k not in OPENBLAS_VARS}
@@ -154,16 +165,20 @@ def main():
     blas = blas_in_use()
     if "openblas" not in blas:
         print(f"warning: torch uses {blas}, not OpenBLAS as the baseline did: run tools/install-deps.sh --perf")
-    if a.official:
-        # first, while the machine is as it will be for the others: a subprocess, so that the
-        # official modules never mix with this project's reference in one interpreter
+    def time_official():
+        # a subprocess, so that the official modules never mix with this project's reference in
+        # one interpreter
         cmd = [sys.executable, os.path.join(ROOT, "perf", "time_official.py"), "--official", a.official,
                "--model", a.model, "--frames", str(a.frames), "--steps", str(a.steps), "--cfg", str(a.cfg),
                "--threads", str(a.threads), "--seed", str(a.seed), "--json"]
         r = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
         if r.returncode != 0:
             sys.exit(f"compare_pytorch: timing the official code failed ({r.returncode})")
-        a.official_seconds = json.loads(r.stdout.strip().splitlines()[-1])["seconds_official"]
+        return json.loads(r.stdout.strip().splitlines()[-1])["seconds_official"]
+
+    if a.official:
+        # first, while the machine is as it will be for the others
+        a.official_seconds = time_official()
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     model = build_model(a.model, a.seed, a.clip_layers)
@@ -187,31 +202,47 @@ def main():
         work = a.work or tempfile.mkdtemp(prefix="compare_pytorch_")
         os.makedirs(work, exist_ok=True)
         try:
-            for prec in precisions:
-                a.precision = prec
-                out = run_cpp(a, model, noise, cond, work)
-                if not out:
-                    continue
-                sec_cpp, wall_cpp, y = out
-                diff = float(np.abs(y - y_ref.numpy()).max())
-                rel = diff / float(np.abs(y_ref.numpy()).max())
-                run = dict(precision=prec, seconds_cpp=sec_cpp, wall_seconds_cpp=wall_cpp, ratio=sec_ref / sec_cpp,
-                           max_abs_diff=diff, max_rel_diff=rel)
-                print(f"timotion {a.model}: {sec_cpp:.2f} s per sample ({prec}; {wall_cpp:.2f} s wall "
-                      f"with process start, model load and text encoding)")
-                print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x (baseline: this project's reference); "
-                      f"max |diff| {diff:.3e} (relative {rel:.3e})")
-                if a.official_seconds:
-                    run["ratio_official"] = a.official_seconds / sec_cpp
-                    how = "timed in this run" if a.official else "as given"
-                    print(f"speedup official/timotion {a.official_seconds / sec_cpp:.2f}x ({prec}; baseline: the "
-                          f"official code, {a.official_seconds:.2f} s per sample, {how})")
-                res["runs"].append(run)
-                if len(precisions) == 1:
-                    res.update(run)  # the single-precision fields, as before
+            for rnd in range(a.rounds):
+                if rnd > 0:
+                    print(f"round {rnd + 1} of {a.rounds}", flush=True)
+                    a.official_seconds = time_official()
+                for prec in precisions:
+                    a.precision = prec
+                    out = run_cpp(a, model, noise, cond, work)
+                    if not out:
+                        continue
+                    sec_cpp, wall_cpp, y = out
+                    diff = float(np.abs(y - y_ref.numpy()).max())
+                    rel = diff / float(np.abs(y_ref.numpy()).max())
+                    run = dict(precision=prec, seconds_cpp=sec_cpp, wall_seconds_cpp=wall_cpp, ratio=sec_ref / sec_cpp,
+                               max_abs_diff=diff, max_rel_diff=rel)
+                    print(f"timotion {a.model}: {sec_cpp:.2f} s per sample ({prec}; {wall_cpp:.2f} s wall "
+                          f"with process start, model load and text encoding)")
+                    print(f"speedup pytorch/timotion {sec_ref / sec_cpp:.2f}x (baseline: this project's reference); "
+                          f"max |diff| {diff:.3e} (relative {rel:.3e})")
+                    if a.official_seconds:
+                        run["ratio_official"] = a.official_seconds / sec_cpp
+                        how = "timed in this run" if a.official else "as given"
+                        print(f"speedup official/timotion {a.official_seconds / sec_cpp:.2f}x ({prec}; baseline: the "
+                              f"official code, {a.official_seconds:.2f} s per sample, {how})", flush=True)
+                    if a.rounds > 1:
+                        run.update(round=rnd + 1, seconds_official=a.official_seconds)
+                    res["runs"].append(run)
+                    if len(precisions) == 1 and a.rounds == 1:
+                        res.update(run)  # the single-precision fields, as before
         finally:
             if not a.work:
                 shutil.rmtree(work, ignore_errors=True)
+        if a.rounds > 1:
+            res["median_ratio_official"] = {}
+            for prec in precisions:
+                rs = sorted(r["ratio_official"] for r in res["runs"] if r["precision"] == prec)
+                if not rs:
+                    continue
+                med = rs[len(rs) // 2] if len(rs) % 2 else (rs[len(rs) // 2 - 1] + rs[len(rs) // 2]) / 2
+                res["median_ratio_official"][prec] = med
+                print(f"median speedup official/timotion {med:.2f}x ({prec}; {len(rs)} rounds, each the official "
+                      f"code then timotion: {', '.join(f'{r:.2f}' for r in rs)})")
     if a.json:
         print(json.dumps(res))
 
