@@ -6,6 +6,7 @@
 
 #include <cstring>
 #include <sstream>
+#include <utility>
 
 namespace tmo::g {
 
@@ -144,6 +145,18 @@ void layernorm_run(const Exec& e, const Node& n, NodeKernels&) {
   k::layernorm(a.in(0), a.ld(0), a.y, a.yo.ld, a.yo.rows, a.yo.cols, p.gamma, p.beta, p.eps);
 }
 
+// k::zero_padded over the p.repeat stacked batches of p.items items: batch r reads x(r, rows)
+// = (pointer, ld) and writes rows [r rows, (r + 1) rows) of y (rows = items x T).
+template <class X>
+void zero_padded_batches(const Exec& e, const PadRows& p, float* y, int64_t ldy, int64_t cols,
+                         X x) {
+  const int64_t Tn = p.T.at(e.frames), rows = p.items * Tn;
+  for (int64_t r = 0; r < p.repeat; ++r) {
+    const auto [xr, ldx] = x(r, rows);
+    k::zero_padded(xr, ldx, y + r * rows * ldy, ldy, p.items, Tn, cols, e.slot(p.valid));
+  }
+}
+
 // x (repeat * items * rows_per_item, C), ss (items, 2C)
 Shape modulated_shape(const Graph& g, const std::vector<TId>& in, Dim rows_per_item, int64_t repeat,
                       const std::string& nm) {
@@ -185,16 +198,10 @@ void adaln_run(const Exec& e, const Node& n, NodeKernels&) {
     k::adaln(x, a.ld(0), y, a.yo.ld, rows, a.yo.cols, p.rows_per_item.at(e.frames), a.in(1),
              a.ld(1), p.eps, p.silu);
   });
-  if (!p.zero_padded) return;
-  // zero_padded in place, on the rows past each item's valid length only (none at full length)
-  const int32_t* valid = e.slot(p.pad.valid);
-  if (!valid) return;
-  const int64_t Tn = p.pad.T.at(e.frames);
-  for (int64_t r = 0; r < p.pad.repeat; ++r)
-    for (int64_t b = 0; b < p.pad.items; ++b)
-      for (int64_t t = std::max<int64_t>(valid[b], 0); t < Tn; ++t)
-        std::memset(a.y + ((r * p.pad.items + b) * Tn + t) * a.yo.ld, 0,
-                    sizeof(float) * size_t(a.yo.cols));
+  if (p.zero_padded)  // zero_padded of the output, in place
+    zero_padded_batches(e, p.pad, a.y, a.yo.ld, a.yo.cols, [&](int64_t r, int64_t rows) {
+      return std::pair<const float*, int64_t>(a.y + r * rows * a.yo.ld, a.yo.ld);
+    });
 }
 
 Shape groupnorm_shape(const Graph& g, const std::vector<TId>& in, GroupNormP& p,
@@ -333,14 +340,12 @@ Shape zero_padded_shape(const Graph& g, const std::vector<TId>& in, ZeroPaddedP&
 }
 void zero_padded_run(const Exec& e, const Node& n, NodeKernels&) {
   Args a(e, n);
-  const auto& p = n.as<ZeroPaddedP>();
-  const int64_t Tn = p.T.at(e.frames), rows = p.items * Tn;
-  for (int64_t r = 0; r < p.repeat; ++r) {
-    const size_t j = n.in.size() == 1 ? 0 : size_t(r);
-    const float* x = a.in(j) + (n.in.size() == 1 ? r * rows * a.ld(0) : 0);
-    k::zero_padded(x, a.ld(j), a.y + r * rows * a.yo.ld, a.yo.ld, p.items, Tn, a.yo.cols,
-                   e.slot(p.valid));
-  }
+  const bool one = n.in.size() == 1;  // one input holding every batch, or one input per batch
+  zero_padded_batches(
+      e, n.as<ZeroPaddedP>(), a.y, a.yo.ld, a.yo.cols, [&](int64_t r, int64_t rows) {
+        const size_t j = one ? 0 : size_t(r);
+        return std::pair<const float*, int64_t>(a.in(j) + (one ? r * rows * a.ld(0) : 0), a.ld(j));
+      });
 }
 
 // ---------------------------------------------------------------- convolutions
