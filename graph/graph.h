@@ -191,6 +191,9 @@ struct Cancelled : Error {
 
 struct CompileOptions {
   bool fuse = true;
+  // With fuse, bf16 precision: producers write their product consumers' bf16 input directly
+  // (Program::handoff_bf16; the same bits as converting). Off: every product converts.
+  bool bf16_handoff = true;
   k::WType wtype = k::WType::f32;  // matrix-product weights: f32 or bf16 (bf16 also runs
                                    // attention in bf16 where the CPU has AVX512-BF16; see AttnDesc)
   bool profile = false;            // time every node
@@ -237,6 +240,9 @@ class Program {
   size_t naive_bytes() const { return naive_floats_ * sizeof(float); }
   size_t live_nodes() const;
   double flops_per_run() const;
+  // Products whose input a bf16 producer writes in place of their conversion
+  // (Program::handoff_bf16; bf16 precision with the AVX512-BF16 kernels only).
+  size_t bf16_handoffs() const;
   // The kernel of the program's matrix products (e.g. "tmo:bf16_gemm_32x32_amx"), "" without any.
   std::string matmul_kernel() const;
   // Verifies that no two tensors with overlapping lifetimes overlap in the arena and that every
@@ -252,6 +258,7 @@ class Program {
  private:
   void fuse();
   void fuse_split_interleave();
+  void handoff_bf16();
   void plan();
   float* ptr(TId t);
   std::shared_ptr<Graph> g_;

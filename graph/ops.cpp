@@ -100,10 +100,15 @@ void matmul_run(const Exec& e, const Node& n, NodeKernels& kn) {
   Args a(e, n);
   const auto& p = n.as<MatmulP>();
   float* r = p.residual >= 0 ? e.ptr(p.residual) : nullptr;
+  const int64_t M = a.t(0).rows;
   if (kn.dm)
-    kn.dm->run(a.in(0), a.y, a.t(0).rows, r);
+    kn.dm->run(a.in(0), a.y, M, r);
+  else if (kn.out_bf16)
+    kn.mm->run_to_bf16(kn.in_bf16 ? nullptr : a.in(0), kn.out_bf16, kn.out_bf16_ld, M, r);
+  else if (kn.in_bf16)
+    kn.mm->run_bf16_input(a.y, M, r);
   else
-    kn.mm->run(a.in(0), a.y, a.t(0).rows, r);
+    kn.mm->run(a.in(0), a.y, M, r);
 }
 
 // ---------------------------------------------------------------- add_row, act, add
@@ -191,9 +196,12 @@ void modulate_run(const Exec& e, const Node& n, NodeKernels&) {
 Shape adaln_shape(const Graph& g, const std::vector<TId>& in, AdaLnP& p, const std::string& nm) {
   return modulated_shape(g, in, p.rows_per_item, p.repeat, nm);
 }
-void adaln_run(const Exec& e, const Node& n, NodeKernels&) {
+void adaln_run(const Exec& e, const Node& n, NodeKernels& kn) {
   Args a(e, n);
   const auto& p = n.as<AdaLnP>();
+  if (kn.out_bf16)  // one batch, no zeroing (Program::handoff_bf16)
+    return k::adaln_bf16(a.in(0), a.ld(0), kn.out_bf16, kn.out_bf16_ld, a.yo.rows, a.yo.cols,
+                         p.rows_per_item.at(e.frames), a.in(1), a.ld(1), p.eps, p.silu);
   per_repeat(a, p.repeat, [&](const float* x, float* y, int64_t rows) {
     k::adaln(x, a.ld(0), y, a.yo.ld, rows, a.yo.cols, p.rows_per_item.at(e.frames), a.in(1),
              a.ld(1), p.eps, p.silu);

@@ -15,6 +15,12 @@ struct NodeKernels {
   std::unique_ptr<k::ExternalMatmul> dm;  // oneDNN's, through k::make_onednn_matmul
   std::unique_ptr<k::Conv1d> conv;
   double flops = 0;  // per run, at the current frame count
+  // bf16 handoff (Program::handoff_bf16): the node writes its output in bf16 straight into
+  // the next product's bf16 input (rows out_bf16_ld apart), and that product reads it there
+  // (in_bf16) instead of converting the f32 tensor, which nobody then writes or reads.
+  uint16_t* out_bf16 = nullptr;
+  int64_t out_bf16_ld = 0;
+  bool in_bf16 = false;
 };
 
 // What an executor reads at run time: tensors at the current frame count, the arena, the

@@ -37,6 +37,7 @@ Program::Program(std::shared_ptr<const Graph> graph, const CompileOptions& opt)
     if (opt_.progress && !opt_.progress(int64_t(i + 1), int64_t(g_->nodes_.size())))
       throw Cancelled();
   }
+  if (opt_.fuse && opt_.bf16_handoff) handoff_bf16();
   plan();
   ints_.resize(8);
   for (auto& v : ints_) v.reserve(4096);
@@ -83,6 +84,12 @@ size_t Program::kernel_buffer_bytes() const {
     if (kn->mm) n += kn->mm->scratch_bytes();
     if (kn->conv) n += kn->conv->buffer_bytes();
   }
+  return n;
+}
+
+size_t Program::bf16_handoffs() const {
+  size_t n = 0;
+  for (const auto& kn : kerns_) n += kn->in_bf16;
   return n;
 }
 
@@ -210,6 +217,46 @@ void Program::fuse() {
     }
   }
   fuse_split_interleave();
+}
+
+// After the kernels exist: a product that converts its input X to bf16 gets X in bf16 from
+// X's producer instead, when X is a whole tensor (no view), not an output, read by that
+// product alone (not also as its residual), and produced by
+//   - a product whose kernel writes bf16 (Matmul::bf16_output): its epilogue rounds to bf16;
+//   - an adaln of one batch without zeroing, C <= k::kAdaLnBf16MaxC: each row is rounded from
+//     a buffer on the stack.
+// Both round as the conversion does (the same bits), and X's f32 values are never stored.
+void Program::handoff_bf16() {
+  auto& nodes = g_->nodes_;
+  const auto& ts = g_->tensors_;
+  std::vector<int> producer(ts.size(), -1), reads(ts.size(), 0);
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    if (nodes[i].dead) continue;
+    producer[nodes[i].out] = int(i);
+    for (TId t : nodes[i].in) {
+      ++reads[t];
+      if (ts[t].kind == Kind::view) ++reads[ts[t].base];
+    }
+  }
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    const Node& c = nodes[i];
+    NodeKernels& kc = *kerns_[i];
+    int64_t ld = 0;
+    if (c.dead || c.op() != Op::matmul || !kc.mm || !kc.mm->bf16_input(&ld)) continue;
+    const TId x = c.in[0];
+    if (ts[x].kind == Kind::view || ts[x].is_output || reads[x] != 1 || producer[x] < 0) continue;
+    const Node& p = nodes[producer[x]];
+    NodeKernels& kp = *kerns_[producer[x]];
+    bool ok = false;
+    if (p.op() == Op::matmul)
+      ok = kp.mm && kp.mm->bf16_output();
+    else if (p.op() == Op::adaln)
+      ok = p.as<AdaLnP>().repeat == 1 && !p.as<AdaLnP>().zero_padded &&
+           k::adaln_bf16_supported(ts[x].cols);
+    if (!ok) continue;
+    kp.out_bf16 = kc.mm->bf16_input(&kp.out_bf16_ld);
+    kc.in_bf16 = true;
+  }
 }
 
 void Program::fuse_split_interleave() {
@@ -405,7 +452,9 @@ std::string Program::dot() const {
     const Node& n = g_->nodes_[i];
     if (n.dead) continue;
     const OpInfo& info = op_info(n.op());
-    const std::string detail = info.label(n);
+    std::string detail = info.label(n);
+    if (kerns_[i]->in_bf16) detail += (detail.empty() ? "" : " ") + std::string("X in bf16");
+    if (kerns_[i]->out_bf16) detail += (detail.empty() ? "" : " ") + std::string("writes bf16");
     o << "  n" << i << " [label=\"" << info.name << "\\n"
       << n.name << "\\n"
       << (detail.empty() ? "" : detail + "\\n") << ts[n.out].rows << "x" << ts[n.out].cols

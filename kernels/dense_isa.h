@@ -20,6 +20,10 @@ struct GemmArgs {
   int64_t ldr = 0;
   float* Y = nullptr;
   int64_t ldy = 0;
+  // bf16 output instead of Y (kernels that support it, Matmul::bf16_output): Y rounded to
+  // bf16 as f32_to_bf16_rows rounds it, rows ldyb apart
+  uint16_t* Yb = nullptr;
+  int64_t ldyb = 0;
 };
 constexpr int64_t kPanel = 64;  // columns per packed weight panel
 

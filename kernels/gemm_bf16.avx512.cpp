@@ -9,6 +9,31 @@ namespace tmo::k::detail {
 namespace {
 using A = xsimd::avx512f;
 
+// The epilogue of rows m .. m + MR - 1 into bf16 (g.Yb): the f32 epilogue's values, rounded as
+// f32_to_bf16_rows rounds them (whole groups of 16 columns in vectors, the rest one by one).
+template <int MR>
+void store_bf16(const GemmArgs& g, const Tile<A, MR, 4>& t, int64_t m, int64_t n0, int64_t ncols,
+                const float* R) {
+  uint16_t* yb = g.Yb + m * g.ldyb + n0;
+  if (ncols == kPanel && (g.act == Act::none || g.act == Act::gelu)) {
+    __m512 bias[4];
+    for (int j = 0; j < 4; ++j) bias[j] = _mm512_loadu_ps(g.bias + n0 + j * 16);
+    for (int r = 0; r < MR; ++r)
+      for (int j = 0; j < 4; ++j) {
+        __m512 v = _mm512_add_ps(t.acc[r][j], bias[j]);
+        if (g.act == Act::gelu) v = act_vec<A>(xsimd::batch<float, A>(v), Act::gelu);
+        if (R) v = _mm512_add_ps(v, _mm512_loadu_ps(R + r * g.ldr + j * 16));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(yb + r * g.ldyb + j * 16),
+                            (__m256i)_mm512_cvtneps_pbh(v));
+      }
+    return;
+  }
+  alignas(64) float buf[MR * kPanel];
+  t.store(buf, kPanel, ncols, g.bias + n0, g.act, R, g.ldr);
+  for (int r = 0; r < MR; ++r)  // row r alone: its padding (ldb = ncols) is nothing
+    f32_to_bf16_rows_avx512bf16(buf + r * kPanel, kPanel, yb + r * g.ldyb, ncols, 0, 1, ncols);
+}
+
 // acc (zero) += rows m .. m + MR - 1 of Xb times the panel, in t's own registers
 template <int MR>
 void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, int64_t ncols) {
@@ -28,8 +53,9 @@ void rows_bf16(const GemmArgs& g, int64_t m, const uint16_t* panel, int64_t n0, 
       for (int j = 0; j < 4; ++j) t.acc[r][j] = _mm512_dpbf16_ps(t.acc[r][j], a, b[j]);
     }
   }
-  float* y = g.Y + m * g.ldy + n0;
   const float* R = g.R ? g.R + m * g.ldr + n0 : nullptr;
+  if (g.Yb) return store_bf16(g, t, m, n0, ncols, R);
+  float* y = g.Y + m * g.ldy + n0;
   // the models' epilogues (none, gelu) on a whole panel, straight from the registers: Tile::store's
   // sums in its order (the same bits), without its switch over the activation per vector
   auto whole_panel = [&](auto act) {

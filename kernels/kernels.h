@@ -116,12 +116,19 @@ class Matmul {
   // run_bf16_input instead of run. Null (and ld 0) on the f32 and emulated paths.
   uint16_t* bf16_input(int64_t* ld) const;
   void run_bf16_input(float* Y, int64_t M, const float* R = nullptr) const;
+  // Y in bf16 instead, rounded as the conversion rounds it, into another product's
+  // bf16_input (rows ldyb apart, columns N..ldyb zeroed): the f32 Y is never written. Only
+  // where bf16_output() (the AVX512-BF16 kernel). X null: bf16_input is already filled.
+  bool bf16_output() const;
+  void run_to_bf16(const float* X, uint16_t* Yb, int64_t ldyb, int64_t M,
+                   const float* R = nullptr) const;
   const MatmulDesc& desc() const;
   const char* impl_name() const;  // the kernel in use, e.g. "tmo:bf16_gemm_6x4v_avx512bf16"
   size_t scratch_bytes() const;   // the object's activation buffer (bf16), for the planner
 
  private:
-  void run_impl(const float* X, float* Y, int64_t M, const float* R) const;
+  void run_impl(const float* X, float* Y, uint16_t* Yb, int64_t ldyb, int64_t M,
+                const float* R) const;
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
@@ -137,6 +144,13 @@ void layernorm(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows,
 // act_silu: apply SiLU after the modulation (LPA's "AdaLN + SiLU").
 void adaln(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int64_t C,
            int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps, bool act_silu);
+// The same y in bf16 (C <= kAdaLnBf16MaxC, on CPUs with AVX512-BF16), as a matrix product's
+// conversion rounds it, into that product's bf16_input (rows ldyb apart, columns C..ldyb
+// zeroed): each row goes through a buffer on the stack, never to memory in f32.
+constexpr int64_t kAdaLnBf16MaxC = 4096;
+bool adaln_bf16_supported(int64_t C);
+void adaln_bf16(const float* x, int64_t ldx, uint16_t* yb, int64_t ldyb, int64_t rows, int64_t C,
+                int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps, bool act_silu);
 // GroupNorm per row over G groups of C/G channels, affine per channel:
 // y[g] = (x[g] - mean_g) / sqrt(var_g + eps) * gamma + beta. (RWKV's ln_x.)
 void groupnorm(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int64_t C,

@@ -173,16 +173,26 @@ uint16_t* Matmul::bf16_input(int64_t* ld) const {
 
 void Matmul::run_bf16_input(float* Y, int64_t M, const float* R) const {
   if (!bf16_input(nullptr)) throw Error("matmul: run_bf16_input on a product without bf16 input");
-  run_impl(nullptr, Y, M, R);
+  run_impl(nullptr, Y, nullptr, 0, M, R);
+}
+
+bool Matmul::bf16_output() const { return impl_->mode == Mode::bf16_hw; }
+
+void Matmul::run_to_bf16(const float* X, uint16_t* Yb, int64_t ldyb, int64_t M,
+                         const float* R) const {
+  if (!bf16_output()) throw Error("matmul: run_to_bf16 on a product without bf16 output");
+  if (!Yb || ldyb < impl_->d.N) throw Error("matmul: bf16 output missing or too narrow");
+  run_impl(X, nullptr, Yb, ldyb, M, R);
 }
 
 void Matmul::run(const float* X, float* Y, int64_t M, const float* R) const {
   if (!X) throw Error("matmul: X is null");
-  run_impl(X, Y, M, R);
+  run_impl(X, Y, nullptr, 0, M, R);
 }
 
-// X null: the bf16 input buffer is already filled.
-void Matmul::run_impl(const float* X, float* Y, int64_t M, const float* R) const {
+// X null: the bf16 input buffer is already filled. Yb: bf16 output instead of Y.
+void Matmul::run_impl(const float* X, float* Y, uint16_t* Yb, int64_t ldyb, int64_t M,
+                      const float* R) const {
   Impl& I = *impl_;
   const MatmulDesc& d = I.d;
   if (M < 0 || M > d.max_M)
@@ -203,6 +213,8 @@ void Matmul::run_impl(const float* X, float* Y, int64_t M, const float* R) const
   g.ldr = d.ldr;
   g.Y = Y;
   g.ldy = d.ldy;
+  g.Yb = Yb;
+  g.ldyb = ldyb;
   const GemmFn gemm = I.kernel.run;
   if (I.takes_bf16()) {
     g.Xb = I.Xb.data();
@@ -231,6 +243,9 @@ void Matmul::run_impl(const float* X, float* Y, int64_t M, const float* R) const
       const int64_t m0 = (t / tp) * rows, p0 = (t % tp) * kTaskPanels;
       gemm(g, m0, std::min(M, m0 + rows), p0, std::min(W.P, p0 + kTaskPanels));
     });
+    if (Yb && ldyb > d.N)  // the consumer's K padding
+      team_for(
+          M, [&](int64_t r) { std::fill(Yb + r * ldyb + d.N, Yb + (r + 1) * ldyb, uint16_t(0)); });
   });
 }
 

@@ -1,6 +1,7 @@
 // LayerNorm, AdaLN, GroupNorm: rows split over OpenMP threads, each chunk done by the ISA's
 // routine (norm_impl.h) or the scalar loops below (the same two-pass statistics).
 #include <cmath>
+#include <string>
 
 #include "kernels/act.h"
 #include "kernels/dispatch.h"
@@ -86,6 +87,27 @@ void adaln(const float* x, int64_t ldx, float* y, int64_t ldy, int64_t rows, int
   auto f = kernels().adaln;
   over_rows(rows, C, [&](int64_t r0, int64_t r1) {
     f(x, ldx, y, ldy, r0, r1, C, rows_per_item, ss, ld_ss, eps, act_silu);
+  });
+}
+
+bool adaln_bf16_supported(int64_t C) {
+  return C > 0 && C <= kAdaLnBf16MaxC && kernels().f32_to_bf16_rows;
+}
+
+void adaln_bf16(const float* x, int64_t ldx, uint16_t* yb, int64_t ldyb, int64_t rows, int64_t C,
+                int64_t rows_per_item, const float* ss, int64_t ld_ss, float eps, bool act_silu) {
+  if (rows_per_item <= 0) throw Error("adaln: rows_per_item must be positive");
+  if (!adaln_bf16_supported(C) || ldyb < C)
+    throw Error("adaln: no bf16 output for C=" + std::to_string(C) + " on this CPU");
+  auto f = kernels().adaln;
+  auto to_bf16 = kernels().f32_to_bf16_rows;
+  over_rows(rows, C, [&](int64_t r0, int64_t r1) {
+    alignas(64) float row[kAdaLnBf16MaxC];
+    for (int64_t r = r0; r < r1; ++r) {  // row r as row 0 of its own item's scale/shift
+      f(x + r * ldx, ldx, row, C, 0, 1, C, 1, ss + (r / rows_per_item) * ld_ss, ld_ss, eps,
+        act_silu);
+      to_bf16(row, C, yb + r * ldyb, ldyb, 0, 1, C);
+    }
   });
 }
 

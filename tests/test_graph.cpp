@@ -1,11 +1,14 @@
 // The graph executor: fused programs give the unfused program's numbers and both give a
 // plain eager evaluation's; the memory plan never overlaps two live tensors; run() allocates
 // nothing after the first call.
+#include <omp.h>
+
 #include <cmath>
 #include <random>
 
 #include "graph/graph.h"
 #include "kernels/error.h"
+#include "kernels/kernels.h"
 #include "support/ref_dense.h"
 #include "support/support.h"
 #include "tools/cli/alloc_count.h"
@@ -204,6 +207,54 @@ TEST(Graph, StackedBatchesShareScaleShiftAndLengths) {
           }
         }
     }
+}
+
+// bf16: an adaln and a product write the next products' bf16 input themselves (no f32
+// tensor, no conversion) and the output has the bits of converting, with 1 and 2 threads.
+// A tensor that is also read elsewhere (here: an output) keeps its conversion.
+TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
+  const int64_t M = 14, C = 33, H = 70;  // two items of 7 rows; M, C, H not multiples of 6, 16
+  std::vector<float> x = rnd(size_t(M * C), 31), ss = rnd(size_t(2 * 2 * C), 32, 0.5f),
+                     W1 = rnd(size_t(H * C), 33, 0.3f), b1 = rnd(size_t(H), 34),
+                     W2 = rnd(size_t(C * H), 35, 0.3f), b2 = rnd(size_t(C), 36),
+                     W3 = rnd(size_t(C * C), 37, 0.3f);
+  const int saved_threads = omp_get_max_threads();
+  for (int threads : {1, 2}) {
+    omp_set_num_threads(threads);
+    std::vector<float> outs[2];
+    size_t handoffs[2];
+    for (int on = 0; on < 2; ++on) {
+      auto G = std::make_shared<g::Graph>();
+      g::TId in = G->input("x", M, C);
+      g::TId s = G->constant("ss", ss, 2, 2 * C);
+      g::TId n = G->adaln(in, s, 7, 1e-6f, false, "norm");
+      g::TId h = G->linear(n, W1.data(), H, b1.data(), k::Act::gelu, -1, "fc1");
+      g::TId y = G->linear(h, W2.data(), C, b2.data(), k::Act::none, in, "fc2");
+      g::TId z = G->linear(y, W3.data(), C, nullptr, k::Act::none, -1, "fc3");
+      G->mark_output(y);  // read by fc3 and by the caller: converted
+      G->mark_output(z);
+      g::CompileOptions o;
+      o.wtype = k::WType::bf16;
+      o.bf16_handoff = on == 1;
+      g::Program p(G, o);
+      EXPECT_EQ(p.check_plan(), "");
+      handoffs[on] = p.bf16_handoffs();
+      std::copy(x.begin(), x.end(), p.data(in));
+      p.run();
+      outs[on].assign(p.data(y), p.data(y) + M * C);
+      outs[on].insert(outs[on].end(), p.data(z), p.data(z) + M * C);
+    }
+    EXPECT_EQ(handoffs[0], 0u);
+    // fc1 from the adaln, fc2 from fc1, where the CPU's kernels write bf16
+    k::Matmul probe(k::matmul_desc(M, C, H, k::WType::bf16), W1.data(), nullptr);
+    const size_t want = (k::adaln_bf16_supported(C) && probe.bf16_input(nullptr) ? 1u : 0u) +
+                        (probe.bf16_output() ? 1u : 0u);
+    EXPECT_EQ(handoffs[1], want);
+    ASSERT_EQ(outs[0].size(), outs[1].size());
+    for (size_t i = 0; i < outs[0].size(); ++i)
+      ASSERT_EQ(outs[0][i], outs[1][i]) << "element " << i << " threads " << threads;
+  }
+  omp_set_num_threads(saved_threads);
 }
 
 // split_sum's a' read before the interleave (or directly) keeps the two ops.

@@ -42,6 +42,13 @@ std::vector<float> block(const float* p, int64_t ld, int64_t rows, int64_t cols)
 
 float bf16r(float x) { return k::bf16_to_f32(k::f32_to_bf16(x)); }
 
+// b is x rounded to bf16 (nearest even), where a subnormal x may also become the zero of its
+// sign (AVX512-BF16's conversion treats subnormal inputs as zero).
+bool is_bf16_of(uint16_t b, float x) {
+  if (b == k::f32_to_bf16(x)) return true;
+  return std::fpclassify(x) == FP_SUBNORMAL && b == (std::signbit(x) ? 0x8000 : 0);
+}
+
 }  // namespace
 
 // ------------------------------------------------------------------ matmul f32
@@ -173,6 +180,60 @@ TEST(Matmul, Bf16WithinDerivedBound) {
       /*amx=*/true);
 }
 
+// run_to_bf16 writes what the conversion of run's Y would: bf16(Y) rounded to nearest even,
+// the consumer's padding columns zeroed, from X or from a filled bf16_input; every epilogue
+// the models use, odd M (the 6-row strips' remainder) and N (a partial last panel).
+TEST(Matmul, Bf16OutputIsTheRoundedProduct) {
+  each_config(
+      [] {
+        for (const MMShape& s : kShapes)
+          for (Act act : {Act::none, Act::gelu, Act::silu})
+            for (bool residual : {false, true}) {
+              SCOPED_TRACE("M " + std::to_string(s.M) + " K " + std::to_string(s.K) + " N " +
+                           std::to_string(s.N) + " act " + act_name(act));
+              auto W = random_floats(size_t(s.N * s.K), uint32_t(s.K + 21));
+              auto bias = random_floats(size_t(s.N), 22);
+              auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 23), -3.f, 3.f);
+              auto R = random_floats(size_t(s.M * s.N), 24);
+              k::MatmulDesc d = k::matmul_desc(s.M, s.K, s.N, k::WType::bf16);
+              d.bias = true;
+              d.act = act;
+              d.residual = residual;
+              k::Matmul mm(d, W.data(), bias.data());
+              const int64_t ldyb = s.N + 3;
+              std::vector<uint16_t> Yb(size_t(s.M * ldyb), 0xffff);
+              if (!mm.bf16_output()) {
+                EXPECT_THROW(mm.run_to_bf16(X.data(), Yb.data(), ldyb, s.M, R.data()), Error);
+                continue;
+              }
+              std::vector<float> Y(size_t(s.M * s.N));
+              mm.run(X.data(), Y.data(), s.M, R.data());
+              for (bool filled : {false, true}) {
+                std::fill(Yb.begin(), Yb.end(), uint16_t(0xffff));
+                if (filled) {  // the input as a producer would leave it (K's padding zero)
+                  int64_t ld = 0;
+                  uint16_t* xb = mm.bf16_input(&ld);
+                  ASSERT_NE(xb, nullptr);
+                  for (int64_t m = 0; m < s.M; ++m)
+                    for (int64_t kk = 0; kk < ld; ++kk)
+                      xb[m * ld + kk] = kk < s.K ? k::f32_to_bf16(X[size_t(m * s.K + kk)]) : 0;
+                }
+                mm.run_to_bf16(filled ? nullptr : X.data(), Yb.data(), ldyb, s.M, R.data());
+                for (int64_t m = 0; m < s.M; ++m)
+                  for (int64_t n = 0; n < ldyb; ++n) {
+                    const uint16_t got = Yb[size_t(m * ldyb + n)];
+                    if (n < s.N)
+                      ASSERT_TRUE(is_bf16_of(got, Y[size_t(m * s.N + n)]))
+                          << "m " << m << " n " << n << " filled " << filled << ": " << got;
+                    else
+                      ASSERT_EQ(got, 0) << "m " << m << " padding " << n;
+                  }
+              }
+            }
+      },
+      /*amx=*/true);
+}
+
 TEST(Matmul, RejectsBadArguments) {
   k::MatmulDesc d = k::matmul_desc(4, 3, 2);
   std::vector<float> W(6, 1.f), X(12, 1.f), Y(8);
@@ -279,6 +340,36 @@ TEST(Norms, AdaLN) {
           EXPECT_LT(rel_err(y, ref), 1e-5) << rows << " " << C << " " << silu;
         }
   });
+}
+
+// adaln_bf16 writes bf16(adaln(x)) rounded to nearest even, the padding columns zeroed.
+TEST(Norms, AdaLNBf16IsTheRoundedAdaLN) {
+  each_config([] {
+    for (int64_t rows : {1, 2, 37})
+      for (int64_t C : {7, 33, 512})
+        for (bool silu : {false, true}) {
+          const int64_t per = rows == 37 ? 19 : 1, items = (rows + per - 1) / per,
+                        ld_ss = 2 * C + 5, ldyb = C + 5;
+          auto x = random_floats(size_t(rows * C), uint32_t(C + 1), -3.f, 3.f);
+          auto ss = random_floats(size_t(items * ld_ss), 19);
+          std::vector<uint16_t> yb(size_t(rows * ldyb), 0xffff);
+          if (!k::adaln_bf16_supported(C)) {
+            EXPECT_THROW(k::adaln_bf16(x.data(), C, yb.data(), ldyb, rows, C, per, ss.data(), ld_ss,
+                                       1e-6f, silu),
+                         Error);
+            continue;
+          }
+          std::vector<float> y(size_t(rows * C));
+          k::adaln(x.data(), C, y.data(), C, rows, C, per, ss.data(), ld_ss, 1e-6f, silu);
+          k::adaln_bf16(x.data(), C, yb.data(), ldyb, rows, C, per, ss.data(), ld_ss, 1e-6f, silu);
+          for (int64_t r = 0; r < rows; ++r)
+            for (int64_t c = 0; c < ldyb; ++c)
+              ASSERT_TRUE(c < C ? is_bf16_of(yb[size_t(r * ldyb + c)], y[size_t(r * C + c)])
+                                : yb[size_t(r * ldyb + c)] == 0)
+                  << rows << " " << C << " " << silu << " r " << r << " c " << c;
+        }
+  });
+  EXPECT_FALSE(k::adaln_bf16_supported(k::kAdaLnBf16MaxC + 1));
 }
 
 TEST(Norms, GroupNorm) {
