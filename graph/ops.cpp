@@ -275,7 +275,7 @@ std::string attention_label(const Node& n) {
   const k::AttnDesc& d = n.as<AttentionP>().d;
   return "H=" + std::to_string(d.H) + " dh=" + std::to_string(d.dh) + (d.causal ? " causal" : "");
 }
-void attention_run(const Exec& e, const Node& n, NodeKernels&) {
+void attention_run(const Exec& e, const Node& n, NodeKernels& kn) {
   Args a(e, n);
   const auto& p = n.as<AttentionP>();
   k::AttnDesc d = attention_desc(p, e.frames);
@@ -284,6 +284,9 @@ void attention_run(const Exec& e, const Node& n, NodeKernels&) {
   d.ldv = a.ld(2);
   d.ldo = a.yo.ld;
   d.bf16 = e.bf16;  // bf16 precision: bf16 attention where the CPU has AVX512-BF16
+  if (kn.out_bf16)  // Program::handoff_bf16
+    return k::attention_to_bf16(d, a.in(0), a.in(1), a.in(2), kn.out_bf16, kn.out_bf16_ld,
+                                e.slot(p.kv_valid));
   k::attention(d, a.in(0), a.in(1), a.in(2), a.y, e.slot(p.kv_valid));
 }
 

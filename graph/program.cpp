@@ -224,7 +224,9 @@ void Program::fuse() {
 // product alone (not also as its residual), and produced by
 //   - a product whose kernel writes bf16 (Matmul::bf16_output): its epilogue rounds to bf16;
 //   - an adaln of one batch without zeroing, C <= k::kAdaLnBf16MaxC: each row is rounded from
-//     a buffer on the stack.
+//     a buffer on the stack;
+//   - an attention whose kernel writes bf16 (k::attention_bf16_output: AVX512-BF16's, dh a
+//     multiple of 16).
 // Both round as the conversion does (the same bits), and X's f32 values are never stored.
 void Program::handoff_bf16() {
   auto& nodes = g_->nodes_;
@@ -253,6 +255,11 @@ void Program::handoff_bf16() {
     else if (p.op() == Op::adaln)
       ok = p.as<AdaLnP>().repeat == 1 && !p.as<AdaLnP>().zero_padded &&
            k::adaln_bf16_supported(ts[x].cols);
+    else if (p.op() == Op::attention) {
+      k::AttnDesc d = p.as<AttentionP>().d;
+      d.bf16 = true;  // bf16 precision (the consumer takes bf16)
+      ok = k::attention_bf16_output(d);
+    }
     if (!ok) continue;
     kp.out_bf16 = kc.mm->bf16_input(&kp.out_bf16_ld);
     kc.in_bf16 = true;

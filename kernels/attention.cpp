@@ -49,9 +49,11 @@ void f32_attention_scalar(const AttnDesc& d, const float* q, const float* k, con
 }
 }  // namespace detail
 
-void attention(const AttnDesc& desc, const float* q, const float* k, const float* v, float* o,
-               const int32_t* kv_valid) {
-  AttnDesc d = desc;
+namespace {
+// Defaults and checks, then the kernel: AMX's or AVX512-BF16's for d.bf16 where the CPU has
+// them, else the f32 one. d.ob set: o in bf16 there (the AVX512-BF16 kernel only).
+void run_attention(AttnDesc d, const float* q, const float* k, const float* v, float* o,
+                   const int32_t* kv_valid) {
   if (d.B < 1 || d.Nq < 1 || d.Nk < 1 || d.H < 1 || d.dh < 1)
     throw Error("attention: bad shape B=" + std::to_string(d.B) + " Nq=" + std::to_string(d.Nq) +
                 " Nk=" + std::to_string(d.Nk) + " H=" + std::to_string(d.H) +
@@ -63,10 +65,40 @@ void attention(const AttnDesc& desc, const float* q, const float* k, const float
   }
   if (d.scale == 0) d.scale = 1.f / std::sqrt(float(d.dh));
   const KernelTable& t = kernels();
+  if (d.ob) return t.bf16_attention.run(d, q, k, v, o, kv_valid);
   if (d.bf16 && t.bf16_attention_amx.run && amx_enabled())
     return t.bf16_attention_amx.run(d, q, k, v, o, kv_valid);
   if (d.bf16 && t.bf16_attention.run) return t.bf16_attention.run(d, q, k, v, o, kv_valid);
   t.f32_attention.run(d, q, k, v, o, kv_valid);
+}
+}  // namespace
+
+void attention(const AttnDesc& desc, const float* q, const float* k, const float* v, float* o,
+               const int32_t* kv_valid) {
+  AttnDesc d = desc;
+  d.ob = nullptr;
+  run_attention(d, q, k, v, o, kv_valid);
+}
+
+bool attention_bf16_output(const AttnDesc& d) {
+  const KernelTable& t = kernels();
+  return d.bf16 && t.bf16_attention.run && !(t.bf16_attention_amx.run && amx_enabled()) &&
+         d.dh > 0 && d.dh % 16 == 0;
+}
+
+void attention_to_bf16(const AttnDesc& desc, const float* q, const float* k, const float* v,
+                       uint16_t* ob, int64_t ldob, const int32_t* kv_valid) {
+  if (!attention_bf16_output(desc))
+    throw Error("attention: no bf16 output for dh=" + std::to_string(desc.dh) + " on this CPU");
+  const int64_t hd = desc.H * desc.dh;
+  if (!ob || ldob < hd) throw Error("attention: bf16 output missing or too narrow");
+  AttnDesc d = desc;
+  d.ob = ob;
+  d.ldob = ldob;
+  run_attention(d, q, k, v, nullptr, kv_valid);
+  if (ldob > hd)  // the consumer's K padding
+    for (int64_t r = 0; r < d.B * d.Nq; ++r)
+      std::fill(ob + r * ldob + hd, ob + (r + 1) * ldob, uint16_t(0));
 }
 
 }  // namespace tmo::k

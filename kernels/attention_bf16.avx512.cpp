@@ -60,9 +60,11 @@ inline void s_tile(const uint16_t* qb, int64_t dhp, const uint16_t* kb, int64_t 
 // o rows 0..MR-1 (o, ld ldo), channels 16 g0 .. 16 (g0 + NG) - 1 (those below dh), times
 // inv[r]: P rows (ld ldP) over the first `pairs` key pairs, and Vv (Layout::rows: a key
 // pair's row of dhp dwords).
+// ob set: o in bf16 there instead (rows ldob apart; dh a multiple of 16).
 template <int MR, int NG>
 inline void o_tile(const uint16_t* P, int64_t ldP, const uint16_t* vv, int64_t dhp, int64_t g0,
-                   int64_t pairs, const float* inv, float* o, int64_t ldo, int64_t dh) {
+                   int64_t pairs, const float* inv, float* o, int64_t ldo, int64_t dh, uint16_t* ob,
+                   int64_t ldob) {
   if (pairs < 1) __builtin_unreachable();  // rows() calls it with keys only
   __m512 acc[MR][NG];
   for (int r = 0; r < MR; ++r)
@@ -80,7 +82,14 @@ inline void o_tile(const uint16_t* P, int64_t ldP, const uint16_t* vv, int64_t d
     const __m512 vi = _mm512_set1_ps(inv[r]);
     for (int g = 0; g < NG; ++g) {
       const int64_t c = (g0 + g) * 16;
-      _mm512_mask_storeu_ps(o + r * ldo + c, first_lanes(dh - c), _mm512_mul_ps(acc[r][g], vi));
+      const __m512 x = _mm512_mul_ps(acc[r][g], vi);
+      if (ob) {
+        if (c < dh)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(ob + r * ldob + c),
+                              (__m256i)_mm512_cvtneps_pbh(x));
+      } else {
+        _mm512_mask_storeu_ps(o + r * ldo + c, first_lanes(dh - c), x);
+      }
     }
   }
 }
@@ -127,15 +136,21 @@ void rows(const AttnDesc& d, float* o, int64_t b, int64_t h, int64_t n0, int64_t
   // number); no key: O = 0
   const int64_t pairs = (maxlim + 1) / 2;
   const int64_t groups = dhp / 16;
-  float* orow = o + (b * d.Nq + n) * d.ldo + h * d.dh;
+  float* orow = d.ob ? nullptr : o + (b * d.Nq + n) * d.ldo + h * d.dh;
+  uint16_t* obrow = d.ob ? d.ob + (b * d.Nq + n) * d.ldob + h * d.dh : nullptr;
   if (kr == 0) {
-    for (int i = 0; i < MR; ++i) std::fill(orow + i * d.ldo, orow + i * d.ldo + d.dh, 0.f);
+    for (int i = 0; i < MR; ++i)
+      if (obrow)
+        std::fill(obrow + i * d.ldob, obrow + i * d.ldob + d.dh, uint16_t(0));
+      else
+        std::fill(orow + i * d.ldo, orow + i * d.ldo + d.dh, 0.f);
     return;
   }
   int64_t g0 = 0;
   for (; g0 + 4 <= groups; g0 += 4)
-    o_tile<MR, 4>(P, ldP, s.vv.data(), dhp, g0, pairs, inv, orow, d.ldo, d.dh);
-  if (g0 < groups) o_tile<MR, 2>(P, ldP, s.vv.data(), dhp, g0, pairs, inv, orow, d.ldo, d.dh);
+    o_tile<MR, 4>(P, ldP, s.vv.data(), dhp, g0, pairs, inv, orow, d.ldo, d.dh, obrow, d.ldob);
+  if (g0 < groups)
+    o_tile<MR, 2>(P, ldP, s.vv.data(), dhp, g0, pairs, inv, orow, d.ldo, d.dh, obrow, d.ldob);
 }
 
 // rows<rem>(args) for the last rem < kMR rows (none when rem is 0), unrolled at compile time.

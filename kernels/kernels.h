@@ -194,9 +194,18 @@ struct AttnDesc {
   float scale = 0;                             // 0 = 1/sqrt(dh)
   bool zero_attn = false, causal = false;
   bool bf16 = false;
+  // set by attention_to_bf16 alone: o in bf16 there instead (rows ldob apart)
+  uint16_t* ob = nullptr;
+  int64_t ldob = 0;
 };
 void attention(const AttnDesc& d, const float* q, const float* k, const float* v, float* o,
                const int32_t* kv_valid);
+// The same o in bf16, rounded as a matrix product's conversion rounds it, into that product's
+// bf16_input (rows ldob apart, columns H dh .. ldob zeroed), where attention_bf16_output(d):
+// d.bf16, the AVX512-BF16 kernel (not AMX's), dh a multiple of 16.
+bool attention_bf16_output(const AttnDesc& d);
+void attention_to_bf16(const AttnDesc& d, const float* q, const float* k, const float* v,
+                       uint16_t* ob, int64_t ldob, const int32_t* kv_valid);
 
 // ---------------------------------------------------------------- two-person sequence
 // Interleave (Causal Interactive Injection + Role-Evolving Scanning):

@@ -209,15 +209,20 @@ TEST(Graph, StackedBatchesShareScaleShiftAndLengths) {
     }
 }
 
-// bf16: an adaln and a product write the next products' bf16 input themselves (no f32
-// tensor, no conversion) and the output has the bits of converting, with 1 and 2 threads.
-// A tensor that is also read elsewhere (here: an output) keeps its conversion.
+// bf16: an adaln, a product and an attention write the next products' bf16 input themselves
+// (no f32 tensor, no conversion) and the outputs have the bits of converting, with 1 and 2
+// threads. A tensor that is also read elsewhere (here: an output) keeps its conversion.
 TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
   const int64_t M = 14, C = 33, H = 70;  // two items of 7 rows; M, C, H not multiples of 6, 16
   std::vector<float> x = rnd(size_t(M * C), 31), ss = rnd(size_t(2 * 2 * C), 32, 0.5f),
                      W1 = rnd(size_t(H * C), 33, 0.3f), b1 = rnd(size_t(H), 34),
                      W2 = rnd(size_t(C * H), 35, 0.3f), b2 = rnd(size_t(C), 36),
-                     W3 = rnd(size_t(C * C), 37, 0.3f);
+                     W3 = rnd(size_t(C * C), 37, 0.3f), qkv = rnd(size_t(M * 96), 38),
+                     W4 = rnd(size_t(C * 32), 39, 0.3f);
+  k::AttnDesc ad;  // 2 heads of 16 over the items' 7 rows
+  ad.B = 2;
+  ad.H = 2;
+  ad.dh = 16;
   const int saved_threads = omp_get_max_threads();
   for (int threads : {1, 2}) {
     omp_set_num_threads(threads);
@@ -231,8 +236,13 @@ TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
       g::TId h = G->linear(n, W1.data(), H, b1.data(), k::Act::gelu, -1, "fc1");
       g::TId y = G->linear(h, W2.data(), C, b2.data(), k::Act::none, in, "fc2");
       g::TId z = G->linear(y, W3.data(), C, nullptr, k::Act::none, -1, "fc3");
+      g::TId qi = G->input("qkv", M, 96);
+      g::TId att = G->attention(G->view(qi, 0, M, 0, 32), G->view(qi, 0, M, 32, 32),
+                                G->view(qi, 0, M, 64, 32), ad, g::IntSlot::valid, "att");
+      g::TId w = G->linear(att, W4.data(), C, nullptr, k::Act::none, -1, "fc4");
       G->mark_output(y);  // read by fc3 and by the caller: converted
       G->mark_output(z);
+      G->mark_output(w);
       g::CompileOptions o;
       o.wtype = k::WType::bf16;
       o.bf16_handoff = on == 1;
@@ -240,15 +250,23 @@ TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
       EXPECT_EQ(p.check_plan(), "");
       handoffs[on] = p.bf16_handoffs();
       std::copy(x.begin(), x.end(), p.data(in));
+      std::copy(qkv.begin(), qkv.end(), p.data(qi));
+      const int32_t valid[2] = {7, 4};
+      p.set_ints(g::IntSlot::valid, valid, 2);
       p.run();
       outs[on].assign(p.data(y), p.data(y) + M * C);
       outs[on].insert(outs[on].end(), p.data(z), p.data(z) + M * C);
+      outs[on].insert(outs[on].end(), p.data(w), p.data(w) + M * C);
     }
     EXPECT_EQ(handoffs[0], 0u);
-    // fc1 from the adaln, fc2 from fc1, where the CPU's kernels write bf16
+    // fc1 from the adaln, fc2 from fc1, fc4 from the attention, where the CPU's kernels do
     k::Matmul probe(k::matmul_desc(M, C, H, k::WType::bf16), W1.data(), nullptr);
-    const size_t want = (k::adaln_bf16_supported(C) && probe.bf16_input(nullptr) ? 1u : 0u) +
-                        (probe.bf16_output() ? 1u : 0u);
+    k::AttnDesc bd = ad;
+    bd.bf16 = true;
+    const bool takes = probe.bf16_input(nullptr) != nullptr;
+    const size_t want = (takes && k::adaln_bf16_supported(C) ? 1u : 0u) +
+                        (probe.bf16_output() ? 1u : 0u) +
+                        (takes && k::attention_bf16_output(bd) ? 1u : 0u);
     EXPECT_EQ(handoffs[1], want);
     ASSERT_EQ(outs[0].size(), outs[1].size());
     for (size_t i = 0; i < outs[0].size(); ++i)

@@ -715,6 +715,60 @@ TEST(Attention, Bf16KernelsMatchBf16Reference) {
   omp_set_num_threads(saved_threads);
 }
 
+// attention_to_bf16 writes bf16(o) of the same kernel, rounded to nearest even, the padding
+// columns zeroed; unsupported head sizes (not a multiple of 16) and AMX are refused.
+TEST(Attention, Bf16OutputIsTheRoundedAttention) {
+  if (!k::cpu_has_bf16()) {
+    GTEST_SKIP() << "no AVX512-BF16 on this CPU: no bf16 attention output";
+  }
+  const AttnCase cases[] = {{1, 1, 1, 1, 16, false, false, false, false},
+                            {2, 37, 37, 3, 64, true, false, true, true},
+                            {2, 100, 70, 2, 48, false, true, true, false},
+                            {1, 45, 100, 2, 32, true, true, false, true},
+                            {2, 37, 100, 3, 40, true, false, true, false}};
+  const k::Isa saved = k::isa();
+  const bool saved_amx = k::amx_enabled();
+  const int saved_threads = omp_get_max_threads();
+  k::set_isa(k::Isa::avx512);
+  k::set_amx(false);
+  for (int threads : {1, 2})
+    for (const AttnCase& c : cases) {
+      omp_set_num_threads(threads);
+      SCOPED_TRACE("threads " + std::to_string(threads) + " " + attn_case_name(c));
+      AttnOperands a = attn_operands(c, true);
+      const k::AttnDesc& d = a.d;
+      const int64_t hd = a.hd, rows = c.B * c.Nq, ldob = hd + 3, ldo = d.ldo ? d.ldo : hd;
+      std::vector<int32_t> valid(size_t(c.B), 0);
+      valid[0] = int32_t(std::max<int64_t>(1, c.Nk - 3));
+      const int32_t* kv = c.mask ? valid.data() : nullptr;
+      std::vector<uint16_t> ob(size_t(rows * ldob), 0xffff);
+      ASSERT_EQ(k::attention_bf16_output(d), c.dh % 16 == 0);
+      if (c.dh % 16) {
+        EXPECT_THROW(k::attention_to_bf16(d, a.q(), a.kk(), a.v(), ob.data(), ldob, kv), Error);
+        continue;
+      }
+      std::vector<float> o(size_t(rows * ldo), 7.f);
+      k::attention(d, a.q(), a.kk(), a.v(), o.data(), kv);
+      k::attention_to_bf16(d, a.q(), a.kk(), a.v(), ob.data(), ldob, kv);
+      for (int64_t r = 0; r < rows; ++r)
+        for (int64_t j = 0; j < ldob; ++j) {
+          const uint16_t got = ob[size_t(r * ldob + j)];
+          if (j < hd)
+            ASSERT_TRUE(is_bf16_of(got, o[size_t(r * ldo + j)])) << "row " << r << " col " << j;
+          else
+            ASSERT_EQ(got, 0) << "row " << r << " padding " << j;
+        }
+    }
+  if (k::cpu_has_amx()) {  // AMX's kernel writes f32 only
+    k::set_amx(true);
+    AttnOperands a = attn_operands(cases[1], true);
+    EXPECT_FALSE(k::attention_bf16_output(a.d));
+  }
+  k::set_isa(saved);
+  k::set_amx(saved_amx || !k::cpu_has_amx());
+  omp_set_num_threads(saved_threads);
+}
+
 // Without AVX512-BF16 (here: the AVX2 and scalar paths) bf16 attention is the f32 kernel,
 // bit for bit.
 TEST(Attention, Bf16WithoutAvx512Bf16IsF32) {
