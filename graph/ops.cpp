@@ -199,9 +199,14 @@ Shape adaln_shape(const Graph& g, const std::vector<TId>& in, AdaLnP& p, const s
 void adaln_run(const Exec& e, const Node& n, NodeKernels& kn) {
   Args a(e, n);
   const auto& p = n.as<AdaLnP>();
-  if (kn.out_bf16)  // one batch, no zeroing (Program::handoff_bf16)
-    return k::adaln_bf16(a.in(0), a.ld(0), kn.out_bf16, kn.out_bf16_ld, a.yo.rows, a.yo.cols,
-                         p.rows_per_item.at(e.frames), a.in(1), a.ld(1), p.eps, p.silu);
+  if (kn.out_bf16) {  // no zeroing (Program::handoff_bf16); each stacked batch from ss's top
+    const int64_t rows = a.yo.rows / p.repeat;
+    for (int64_t r = 0; r < p.repeat; ++r)
+      k::adaln_bf16(a.in(0) + r * rows * a.ld(0), a.ld(0), kn.out_bf16 + r * rows * kn.out_bf16_ld,
+                    kn.out_bf16_ld, rows, a.yo.cols, p.rows_per_item.at(e.frames), a.in(1), a.ld(1),
+                    p.eps, p.silu);
+    return;
+  }
   per_repeat(a, p.repeat, [&](const float* x, float* y, int64_t rows) {
     k::adaln(x, a.ld(0), y, a.yo.ld, rows, a.yo.cols, p.rows_per_item.at(e.frames), a.in(1),
              a.ld(1), p.eps, p.silu);
@@ -397,6 +402,14 @@ void conv1d_compile(Graph& g, const CompileOptions& opt, Node& n, NodeKernels& k
 void conv1d_run(const Exec& e, const Node& n, NodeKernels& kn) {
   Args a(e, n);
   const auto& p = n.as<Conv1dP>();
+  if (kn.in_bf16 || kn.out_bf16) {  // Kw = 1 (Program::handoff_bf16): its product directly
+    const k::Matmul& mm = *kn.conv->pointwise();
+    const float* r = p.residual >= 0 ? e.ptr(p.residual) : nullptr;
+    if (kn.out_bf16)
+      return mm.run_to_bf16(kn.in_bf16 ? nullptr : a.in(0), kn.out_bf16, kn.out_bf16_ld, a.yo.rows,
+                            r);
+    return mm.run_bf16_input(a.y, a.yo.rows, r);
+  }
   kn.conv->run(a.in(0), a.y, p.T.at(e.frames), n.scratch >= 0 ? e.ptr(n.scratch) : nullptr,
                p.residual >= 0 ? e.ptr(p.residual) : nullptr);
 }

@@ -219,12 +219,12 @@ void Program::fuse() {
   fuse_split_interleave();
 }
 
-// After the kernels exist: a product that converts its input X to bf16 gets X in bf16 from
-// X's producer instead, when X is a whole tensor (no view), not an output, read by that
-// product alone (not also as its residual), and produced by
+// After the kernels exist: a product (a matmul, a Kw = 1 conv1d) that converts its input X
+// to bf16 gets X in bf16 from X's producer instead, when X is a whole tensor (no view), not
+// an output, read by that product alone (not also as its residual), and produced by
 //   - a product whose kernel writes bf16 (Matmul::bf16_output): its epilogue rounds to bf16;
-//   - an adaln of one batch without zeroing, C <= k::kAdaLnBf16MaxC: each row is rounded from
-//     a buffer on the stack;
+//   - an adaln without zeroing, C <= k::kAdaLnBf16MaxC: each row is rounded from a buffer on
+//     the stack;
 //   - an attention whose kernel writes bf16 (k::attention_bf16_output: AVX512-BF16's, dh a
 //     multiple of 16).
 // Both round as the conversion does (the same bits), and X's f32 values are never stored.
@@ -240,28 +240,35 @@ void Program::handoff_bf16() {
       if (ts[t].kind == Kind::view) ++reads[ts[t].base];
     }
   }
+  // the product a node runs: a matmul's, a pointwise (Kw = 1) conv1d's
+  auto product = [&](size_t i) -> const k::Matmul* {
+    const Node& n = nodes[i];
+    if (n.dead) return nullptr;
+    if (n.op() == Op::matmul) return kerns_[i]->mm.get();
+    if (n.op() == Op::conv1d && kerns_[i]->conv) return kerns_[i]->conv->pointwise();
+    return nullptr;
+  };
   for (size_t i = 0; i < nodes.size(); ++i) {
     const Node& c = nodes[i];
     NodeKernels& kc = *kerns_[i];
-    int64_t ld = 0;
-    if (c.dead || c.op() != Op::matmul || !kc.mm || !kc.mm->bf16_input(&ld)) continue;
+    const k::Matmul* cm = product(i);
+    if (!cm || !cm->bf16_input(nullptr)) continue;
     const TId x = c.in[0];
     if (ts[x].kind == Kind::view || ts[x].is_output || reads[x] != 1 || producer[x] < 0) continue;
     const Node& p = nodes[producer[x]];
     NodeKernels& kp = *kerns_[producer[x]];
     bool ok = false;
-    if (p.op() == Op::matmul)
-      ok = kp.mm && kp.mm->bf16_output();
+    if (const k::Matmul* pm = product(size_t(producer[x])))
+      ok = pm->bf16_output();
     else if (p.op() == Op::adaln)
-      ok = p.as<AdaLnP>().repeat == 1 && !p.as<AdaLnP>().zero_padded &&
-           k::adaln_bf16_supported(ts[x].cols);
+      ok = !p.as<AdaLnP>().zero_padded && k::adaln_bf16_supported(ts[x].cols);
     else if (p.op() == Op::attention) {
       k::AttnDesc d = p.as<AttentionP>().d;
       d.bf16 = true;  // bf16 precision (the consumer takes bf16)
       ok = k::attention_bf16_output(d);
     }
     if (!ok) continue;
-    kp.out_bf16 = kc.mm->bf16_input(&kp.out_bf16_ld);
+    kp.out_bf16 = cm->bf16_input(&kp.out_bf16_ld);
     kc.in_bf16 = true;
   }
 }

@@ -86,6 +86,8 @@ void im2col(const Conv1dDesc& d, int64_t T, const float* x, Tap&& tap) {
 }
 }  // namespace
 
+const Matmul* Conv1d::pointwise() const { return impl_->d.Kw == 1 ? impl_->mm.get() : nullptr; }
+
 void Conv1d::run(const float* x, float* y, int64_t T, float* scratch, const float* R) const {
   const Conv1dDesc& d = impl_->d;
   if (T < 1 || T > d.max_T)

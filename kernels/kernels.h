@@ -253,6 +253,9 @@ class Conv1d {
   void run(const float* x, float* y, int64_t T, float* scratch, const float* R = nullptr) const;
   size_t scratch_floats() const;
   size_t buffer_bytes() const;  // what the object holds besides the shared packed weights
+  // Kw = 1: the product run() runs on (B T rows, y = x W^T + bias + R), for bf16 handoffs
+  // (Matmul::bf16_input, run_to_bf16); null for Kw > 1.
+  const Matmul* pointwise() const;
 
  private:
   struct Impl;

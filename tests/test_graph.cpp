@@ -209,7 +209,8 @@ TEST(Graph, StackedBatchesShareScaleShiftAndLengths) {
     }
 }
 
-// bf16: an adaln, a product and an attention write the next products' bf16 input themselves
+// bf16: adalns (one, two stacked batches), products (a matmul, a Kw = 1 conv) and an attention
+// write the next products' bf16 input themselves
 // (no f32 tensor, no conversion) and the outputs have the bits of converting, with 1 and 2
 // threads. A tensor that is also read elsewhere (here: an output) keeps its conversion.
 TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
@@ -219,6 +220,9 @@ TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
                      W2 = rnd(size_t(C * H), 35, 0.3f), b2 = rnd(size_t(C), 36),
                      W3 = rnd(size_t(C * C), 37, 0.3f), qkv = rnd(size_t(M * 96), 38),
                      W4 = rnd(size_t(C * 32), 39, 0.3f);
+  // LPA's tail: an adaln of two stacked batches (sharing ss) -> a Kw = 1 conv -> a product
+  std::vector<float> x2 = rnd(size_t(2 * M * C), 40), Wc = rnd(size_t(C * C), 41, 0.3f),
+                     bc = rnd(size_t(C), 42), W5 = rnd(size_t(C * C), 43, 0.3f);
   k::AttnDesc ad;  // 2 heads of 16 over the items' 7 rows
   ad.B = 2;
   ad.H = 2;
@@ -240,9 +244,14 @@ TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
       g::TId att = G->attention(G->view(qi, 0, M, 0, 32), G->view(qi, 0, M, 32, 32),
                                 G->view(qi, 0, M, 64, 32), ad, g::IntSlot::valid, "att");
       g::TId w = G->linear(att, W4.data(), C, nullptr, k::Act::none, -1, "fc4");
+      g::TId i2 = G->input("x2", 2 * M, C);
+      g::TId n2 = G->adaln(i2, s, 7, 1e-6f, true, "norm2", 2);
+      g::TId cv = G->conv1d(n2, 4, 7, Wc.data(), C, 1, 1, bc.data(), k::Act::none, i2, "conv");
+      g::TId v5 = G->linear(cv, W5.data(), C, nullptr, k::Act::none, -1, "fc5");
       G->mark_output(y);  // read by fc3 and by the caller: converted
       G->mark_output(z);
       G->mark_output(w);
+      G->mark_output(v5);
       g::CompileOptions o;
       o.wtype = k::WType::bf16;
       o.bf16_handoff = on == 1;
@@ -251,21 +260,24 @@ TEST(Graph, Bf16HandoffGivesTheConvertedBits) {
       handoffs[on] = p.bf16_handoffs();
       std::copy(x.begin(), x.end(), p.data(in));
       std::copy(qkv.begin(), qkv.end(), p.data(qi));
+      std::copy(x2.begin(), x2.end(), p.data(i2));
       const int32_t valid[2] = {7, 4};
       p.set_ints(g::IntSlot::valid, valid, 2);
       p.run();
       outs[on].assign(p.data(y), p.data(y) + M * C);
       outs[on].insert(outs[on].end(), p.data(z), p.data(z) + M * C);
       outs[on].insert(outs[on].end(), p.data(w), p.data(w) + M * C);
+      outs[on].insert(outs[on].end(), p.data(v5), p.data(v5) + 2 * M * C);
     }
     EXPECT_EQ(handoffs[0], 0u);
-    // fc1 from the adaln, fc2 from fc1, fc4 from the attention, where the CPU's kernels do
+    // fc1 and conv from the adalns, fc2 from fc1, fc5 from conv, fc4 from the attention, where
+    // the CPU's kernels do
     k::Matmul probe(k::matmul_desc(M, C, H, k::WType::bf16), W1.data(), nullptr);
     k::AttnDesc bd = ad;
     bd.bf16 = true;
     const bool takes = probe.bf16_input(nullptr) != nullptr;
-    const size_t want = (takes && k::adaln_bf16_supported(C) ? 1u : 0u) +
-                        (probe.bf16_output() ? 1u : 0u) +
+    const size_t want = (takes && k::adaln_bf16_supported(C) ? 2u : 0u) +
+                        (probe.bf16_output() ? 2u : 0u) +
                         (takes && k::attention_bf16_output(bd) ? 1u : 0u);
     EXPECT_EQ(handoffs[1], want);
     ASSERT_EQ(outs[0].size(), outs[1].size());
