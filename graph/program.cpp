@@ -227,7 +227,7 @@ void Program::fuse() {
 //     the stack;
 //   - an attention whose kernel writes bf16 (k::attention_bf16_output: AVX512-BF16's, dh a
 //     multiple of 16).
-// Both round as the conversion does (the same bits), and X's f32 values are never stored.
+// Each rounds as the conversion does (the same bits), and X's f32 values are never stored.
 void Program::handoff_bf16() {
   auto& nodes = g_->nodes_;
   const auto& ts = g_->tensors_;
