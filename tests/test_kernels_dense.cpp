@@ -137,6 +137,24 @@ TEST(Matmul, StridedAndInPlaceResidual) {
 // (<= K * 2^-24 * sum |x w|) and the bias rounding (none: bias stays f32). GELU's slope
 // is below 1.13, so the bound is multiplied by 1.13 after it. Checked element-wise, and
 // the result must also match, to float32 accuracy, the product of the rounded inputs.
+// A bf16 product's operands for shape s: W, bias, X in [-3, 3], R (drawn from seed .. seed + 3).
+struct Bf16Product {
+  std::vector<float> W, bias, X, R;
+  k::MatmulDesc d;
+};
+Bf16Product bf16_product(const MMShape& s, Act act, bool residual, uint32_t seed) {
+  Bf16Product o;
+  o.W = random_floats(size_t(s.N * s.K), uint32_t(s.K) + seed);
+  o.bias = random_floats(size_t(s.N), seed + 1);
+  o.X = random_floats(size_t(s.M * s.K), uint32_t(s.M) + seed + 2, -3.f, 3.f);
+  o.R = random_floats(size_t(s.M * s.N), seed + 3);
+  o.d = k::matmul_desc(s.M, s.K, s.N, k::WType::bf16);
+  o.d.bias = true;
+  o.d.act = act;
+  o.d.residual = residual;
+  return o;
+}
+
 TEST(Matmul, Bf16WithinDerivedBound) {
   each_config(
       [] {
@@ -144,15 +162,9 @@ TEST(Matmul, Bf16WithinDerivedBound) {
           for (Act act : {Act::none, Act::gelu}) {
             SCOPED_TRACE("M " + std::to_string(s.M) + " K " + std::to_string(s.K) + " N " +
                          std::to_string(s.N) + " act " + act_name(act));
-            auto W = random_floats(size_t(s.N * s.K), uint32_t(s.K + 11));
-            auto bias = random_floats(size_t(s.N), 12);
-            auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 13), -3.f, 3.f);
-            auto R = random_floats(size_t(s.M * s.N), 14);
-            k::MatmulDesc d = k::matmul_desc(s.M, s.K, s.N, k::WType::bf16);
-            d.bias = true;
-            d.act = act;
-            d.residual = true;
-            k::Matmul mm(d, W.data(), bias.data());
+            const Bf16Product o = bf16_product(s, act, true, 11);
+            const std::vector<float>&W = o.W, &bias = o.bias, &X = o.X, &R = o.R;
+            k::Matmul mm(o.d, W.data(), bias.data());
             std::vector<float> Y(size_t(s.M * s.N));
             mm.run(X.data(), Y.data(), s.M, R.data());
             auto ref =
@@ -191,15 +203,9 @@ TEST(Matmul, Bf16OutputIsTheRoundedProduct) {
             for (bool residual : {false, true}) {
               SCOPED_TRACE("M " + std::to_string(s.M) + " K " + std::to_string(s.K) + " N " +
                            std::to_string(s.N) + " act " + act_name(act));
-              auto W = random_floats(size_t(s.N * s.K), uint32_t(s.K + 21));
-              auto bias = random_floats(size_t(s.N), 22);
-              auto X = random_floats(size_t(s.M * s.K), uint32_t(s.M + 23), -3.f, 3.f);
-              auto R = random_floats(size_t(s.M * s.N), 24);
-              k::MatmulDesc d = k::matmul_desc(s.M, s.K, s.N, k::WType::bf16);
-              d.bias = true;
-              d.act = act;
-              d.residual = residual;
-              k::Matmul mm(d, W.data(), bias.data());
+              const Bf16Product o = bf16_product(s, act, residual, 21);
+              const std::vector<float>&X = o.X, &R = o.R;
+              k::Matmul mm(o.d, o.W.data(), o.bias.data());
               const int64_t ldyb = s.N + 3;
               std::vector<uint16_t> Yb(size_t(s.M * ldyb), 0xffff);
               if (!mm.bf16_output()) {
