@@ -42,6 +42,19 @@ std::vector<float> block(const float* p, int64_t ld, int64_t rows, int64_t cols)
 
 float bf16r(float x) { return k::bf16_to_f32(k::f32_to_bf16(x)); }
 
+// The kernels' ISA, AMX switch and OpenMP thread count as they were, restored at scope exit
+// (also when an ASSERT returns early).
+struct KernelState {
+  k::Isa isa = k::isa();
+  bool amx = k::amx_enabled();
+  int threads = omp_get_max_threads();
+  ~KernelState() {
+    k::set_isa(isa);
+    k::set_amx(amx || !k::cpu_has_amx());
+    omp_set_num_threads(threads);
+  }
+};
+
 // b is x rounded to bf16 (nearest even), where a subnormal x may also become the zero of its
 // sign (AVX512-BF16's conversion treats subnormal inputs as zero).
 bool is_bf16_of(uint16_t b, float x) {
@@ -668,9 +681,7 @@ TEST(Attention, Bf16KernelsMatchBf16Reference) {
                             // Nk 70: 96 keys packed, a block of 64 and a last one of 32
                             {2, 70, 70, 2, 64, true, true, true, false},
                             {1, 45, 70, 2, 40, false, false, false, true}};
-  const k::Isa saved = k::isa();
-  const bool saved_amx = k::amx_enabled();
-  const int saved_threads = omp_get_max_threads();
+  const KernelState saved;
   k::set_isa(k::Isa::avx512);
   for (bool amx : {false, true}) {
     if (amx && !k::cpu_has_amx()) continue;
@@ -716,9 +727,6 @@ TEST(Attention, Bf16KernelsMatchBf16Reference) {
         }
       }
   }
-  k::set_isa(saved);
-  k::set_amx(saved_amx || !k::cpu_has_amx());
-  omp_set_num_threads(saved_threads);
 }
 
 // attention_to_bf16 writes bf16(o) of the same kernel, rounded to nearest even, the padding
@@ -732,9 +740,7 @@ TEST(Attention, Bf16OutputIsTheRoundedAttention) {
                             {2, 100, 70, 2, 48, false, true, true, false},
                             {1, 45, 100, 2, 32, true, true, false, true},
                             {2, 37, 100, 3, 40, true, false, true, false}};
-  const k::Isa saved = k::isa();
-  const bool saved_amx = k::amx_enabled();
-  const int saved_threads = omp_get_max_threads();
+  const KernelState saved;
   k::set_isa(k::Isa::avx512);
   k::set_amx(false);
   for (int threads : {1, 2})
@@ -770,9 +776,6 @@ TEST(Attention, Bf16OutputIsTheRoundedAttention) {
     AttnOperands a = attn_operands(cases[1], true);
     EXPECT_FALSE(k::attention_bf16_output(a.d));
   }
-  k::set_isa(saved);
-  k::set_amx(saved_amx || !k::cpu_has_amx());
-  omp_set_num_threads(saved_threads);
 }
 
 // Without AVX512-BF16 (here: the AVX2 and scalar paths) bf16 attention is the f32 kernel,
