@@ -96,19 +96,25 @@ void matmul_compile(Graph& g, const CompileOptions& opt, Node& n, NodeKernels& k
   else
     kn.mm = std::make_unique<k::Matmul>(d, p.W, p.bias);
 }
+// A native product over M rows, with the node's bf16 handoffs (Program::handoff_bf16): its
+// input already in the product's bf16 buffer (in_bf16), its output into the next one's.
+void run_product(const k::Matmul& mm, const NodeKernels& kn, const float* x, float* y, int64_t M,
+                 const float* r) {
+  if (kn.out_bf16)
+    mm.run_to_bf16(kn.in_bf16 ? nullptr : x, kn.out_bf16, kn.out_bf16_ld, M, r);
+  else if (kn.in_bf16)
+    mm.run_bf16_input(y, M, r);
+  else
+    mm.run(x, y, M, r);
+}
 void matmul_run(const Exec& e, const Node& n, NodeKernels& kn) {
   Args a(e, n);
   const auto& p = n.as<MatmulP>();
   float* r = p.residual >= 0 ? e.ptr(p.residual) : nullptr;
-  const int64_t M = a.t(0).rows;
   if (kn.dm)
-    kn.dm->run(a.in(0), a.y, M, r);
-  else if (kn.out_bf16)
-    kn.mm->run_to_bf16(kn.in_bf16 ? nullptr : a.in(0), kn.out_bf16, kn.out_bf16_ld, M, r);
-  else if (kn.in_bf16)
-    kn.mm->run_bf16_input(a.y, M, r);
+    kn.dm->run(a.in(0), a.y, a.t(0).rows, r);
   else
-    kn.mm->run(a.in(0), a.y, M, r);
+    run_product(*kn.mm, kn, a.in(0), a.y, a.t(0).rows, r);
 }
 
 // ---------------------------------------------------------------- add_row, act, add
@@ -402,14 +408,9 @@ void conv1d_compile(Graph& g, const CompileOptions& opt, Node& n, NodeKernels& k
 void conv1d_run(const Exec& e, const Node& n, NodeKernels& kn) {
   Args a(e, n);
   const auto& p = n.as<Conv1dP>();
-  if (kn.in_bf16 || kn.out_bf16) {  // Kw = 1 (Program::handoff_bf16): its product directly
-    const k::Matmul& mm = *kn.conv->pointwise();
-    const float* r = p.residual >= 0 ? e.ptr(p.residual) : nullptr;
-    if (kn.out_bf16)
-      return mm.run_to_bf16(kn.in_bf16 ? nullptr : a.in(0), kn.out_bf16, kn.out_bf16_ld, a.yo.rows,
-                            r);
-    return mm.run_bf16_input(a.y, a.yo.rows, r);
-  }
+  if (kn.in_bf16 || kn.out_bf16)  // Kw = 1 (Program::handoff_bf16): its product directly
+    return run_product(*kn.conv->pointwise(), kn, a.in(0), a.y, a.yo.rows,
+                       p.residual >= 0 ? e.ptr(p.residual) : nullptr);
   kn.conv->run(a.in(0), a.y, p.T.at(e.frames), n.scratch >= 0 ? e.ptr(n.scratch) : nullptr,
                p.residual >= 0 ? e.ptr(p.residual) : nullptr);
 }
