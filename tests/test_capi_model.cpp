@@ -3,6 +3,7 @@
 // structs, TM_ERR_BUSY for re-entrant calls and for freeing a model in use, tm_run's inputs and
 // outputs, the log, and threads = 1 starting no OpenMP team.
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include <cmath>
 #include <cstring>
@@ -93,6 +94,20 @@ TEST(CApiModel, ContextsShareOneModelAndGiveTheSameBytes) {
   t2.join();
   EXPECT_EQ(ya, gen_open_file("a person waves", 9));
   EXPECT_EQ(yb, gen_open_file("two people dance", 10));
+  // The same from the threads of the host's own OpenMP team (README, "Threads in a host": a
+  // context per pool thread, threads = 1): each call's loops stay on its own thread.
+  std::vector<float> yo[2];
+  int team = 0;
+#pragma omp parallel num_threads(2)
+  {
+    const int t = omp_get_thread_num();
+    if (t == 0) team = omp_get_num_threads();
+    if (t == 0) yo[0] = gen(a.c, "a person waves", 9);
+    if (t == 1) yo[1] = gen(b.c, "two people dance", 10);
+  }
+  ASSERT_EQ(team, 2) << "the host's region did not get two threads";
+  EXPECT_EQ(yo[0], ya);
+  EXPECT_EQ(yo[1], yb);
 }
 
 TEST(CApiModel, FreeingAModelInUseIsRefused) {

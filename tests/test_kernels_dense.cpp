@@ -262,6 +262,69 @@ TEST(Matmul, RejectsBadArguments) {
   EXPECT_THROW(k::Matmul(d, W.data(), nullptr), Error);
 }
 
+// An embedder may call the kernels from its own OpenMP region, one product per thread (two
+// contexts under `omp parallel`): each call then runs alone on its thread. Its loops must not
+// bind to the caller's team, which would hand half of one thread's rows to the other thread's
+// loop and leave them unwritten in both.
+TEST(Matmul, EachThreadOfACallersRegionRunsItsOwnProduct) {
+  KernelState restore;
+  for (k::WType wt : {k::WType::f32, k::WType::bf16}) {
+    SCOPED_TRACE(wt == k::WType::bf16 ? "bf16" : "f32");
+    const int64_t M = 97, K = 96, N = 200;  // several row and panel tasks, above the size test
+    auto W = random_floats(size_t(N * K), 31);
+    k::Matmul mm(k::matmul_desc(M, K, N, wt), W.data(), nullptr);
+    k::Matmul mm2(k::matmul_desc(M, K, N, wt), W.data(), nullptr);
+    const k::Matmul* mms[2] = {&mm, &mm2};
+    std::vector<float> X[2] = {random_floats(size_t(M * K), 32), random_floats(size_t(M * K), 33)};
+    std::vector<float> Y[2] = {std::vector<float>(size_t(M * N), -7.f),
+                               std::vector<float>(size_t(M * N), -7.f)};
+    int team = 0;
+#pragma omp parallel num_threads(2)
+    {
+      const int t = omp_get_thread_num();
+      if (t == 0) team = omp_get_num_threads();
+      if (t < 2) mms[t]->run(X[t].data(), Y[t].data(), M);
+    }
+    ASSERT_EQ(team, 2) << "the region did not get two threads";
+    for (int t = 0; t < 2; ++t) {
+      std::vector<float> Xr = X[t], Wr = W;
+      if (wt == k::WType::bf16) {  // against the product of the rounded inputs (bound above)
+        for (float& x : Xr) x = bf16r(x);
+        for (float& w : Wr) w = bf16r(w);
+      }
+      auto ref = ref_matmul(Xr.data(), K, Wr.data(), nullptr, M, K, N, Act::none, nullptr, N);
+      EXPECT_LT(rel_err(Y[t], ref), 1e-5) << "thread " << t;
+    }
+  }
+}
+
+// The same for attention (its tasks over heads and query blocks).
+TEST(Attention, EachThreadOfACallersRegionRunsItsOwnCall) {
+  KernelState restore;
+  k::AttnDesc d;
+  d.B = 2;
+  d.Nq = d.Nk = 37;
+  d.H = 4;
+  d.dh = 32;
+  const size_t n = size_t(d.B * d.Nq * d.H * d.dh);
+  std::vector<float> q[2], kk[2], v[2], o[2];
+  for (int t = 0; t < 2; ++t) {
+    q[t] = random_floats(n, 40 + 3 * t);
+    kk[t] = random_floats(n, 41 + 3 * t);
+    v[t] = random_floats(n, 42 + 3 * t);
+    o[t].assign(n, -7.f);
+  }
+#pragma omp parallel num_threads(2)
+  {
+    const int t = omp_get_thread_num();
+    if (t < 2) k::attention(d, q[t].data(), kk[t].data(), v[t].data(), o[t].data(), nullptr);
+  }
+  for (int t = 0; t < 2; ++t) {
+    auto ref = ref_attention(d, q[t].data(), kk[t].data(), v[t].data(), nullptr);
+    EXPECT_LT(rel_err(o[t], ref), 1e-5) << "thread " << t;
+  }
+}
+
 // ------------------------------------------------------------------ allocations
 TEST(AllocCounter, CountsNewAndMalloc) {
   // volatile sinks: the compiler may not elide these allocations
