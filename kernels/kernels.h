@@ -46,6 +46,11 @@ const char* isa_name(Isa isa);
 // 16 x 16 FMAs (for the microbenchmark).
 double peak_fma_flops(int threads);
 float fma_loop(int64_t iters);
+// The same for bf16 dot products (VDPBF16PS, 64 FLOP each), the bound of the bf16 matrix
+// products; 0 without AVX512-BF16. bf16_dot_loop: iters x 16 x 16 of them, one thread (the
+// caller checks cpu_has_bf16()).
+double peak_bf16_dot_flops(int threads);
+float bf16_dot_loop(int64_t iters);
 
 // ---------------------------------------------------------------- bf16 helpers
 // bf16 = upper 16 bits of a float32, round-to-nearest-even on conversion.

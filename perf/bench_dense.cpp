@@ -1,4 +1,5 @@
-// Dense kernel rates (2 OpenMP threads). Targets, read against peak_fma/2 of the same run:
+// Dense kernel rates (2 OpenMP threads). Targets, read against peak_fma/2 (and for bf16
+// products peak_bf16_dot/2 and matmul_bf16_l2) of the same run:
 //   matmul_f32 >= 80 % of peak; matmul_bf16 >= 1.6 x matmul_f32; attention >= 50 % of peak.
 #include <benchmark/benchmark.h>
 #include <omp.h>
@@ -76,6 +77,49 @@ void matmul_bf16_cold(benchmark::State& st) {
   report_rate(st, "FLOP/s", 2.0 * M * K * N);
 }
 BENCHMARK(matmul_bf16_cold)->Args({840, 1024, 3072})->Args({840, 2048, 1024})->UseRealTime();
+
+// The ceiling of the bf16 products with both cores busy: each thread runs its own product
+// (the engine's one-thread path inside the benchmark's region) of about two task strips, on
+// operands that stay in its L2, the input already in bf16 as the engine's producers leave
+// it. matmul_bf16 at the model's shapes is read against this, and this against
+// peak_bf16_dot/2: with both cores streaming from their caches the rate falls below the
+// register-only peak, which that probe does not show.
+void matmul_bf16_l2(benchmark::State& st) {
+  set_threads();
+  const int64_t M = st.range(0), K = st.range(1), N = st.range(2);
+  const int threads = omp_get_max_threads();
+  auto W = rnd(size_t(N * K), 1), X = rnd(size_t(M * K), 2), b = rnd(size_t(N), 3);
+  k::MatmulDesc d = k::matmul_desc(M, K, N, k::WType::bf16);
+  d.bias = true;
+  std::vector<std::unique_ptr<k::Matmul>> mms;
+  std::vector<std::vector<float>> Ys;
+  for (int t = 0; t < threads; ++t) {
+    W[size_t(t)] += 1.f;  // a pack of its own
+    mms.push_back(std::make_unique<k::Matmul>(d, W.data(), b.data()));
+    Ys.emplace_back(size_t(M * N));
+    int64_t ld = 0;
+    if (uint16_t* xb = mms.back()->bf16_input(&ld))
+      for (int64_t m = 0; m < M; ++m)
+        for (int64_t c = 0; c < ld; ++c)
+          xb[m * ld + c] = c < K ? k::f32_to_bf16(X[size_t(m * K + c)]) : 0;
+  }
+  st.SetLabel(mms[0]->impl_name());
+  const bool bf16_in = mms[0]->bf16_input(nullptr) != nullptr;
+  time_loop(st, [&] {
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      for (int rep = 0; rep < 8; ++rep) {
+        if (bf16_in)
+          mms[size_t(t)]->run_bf16_input(Ys[size_t(t)].data(), M);
+        else
+          mms[size_t(t)]->run(X.data(), Ys[size_t(t)].data(), M);
+      }
+    }
+  });
+  report_rate(st, "FLOP/s", 8.0 * threads * 2.0 * M * K * N);
+}
+BENCHMARK(matmul_bf16_l2)->Args({96, 1024, 128})->UseRealTime();
 
 // Names: matmul_f32/M/K/N, e.g. matmul_f32/840/1024/3072 (QKV with CFG batch 2); 840/1536/512
 // and 840/512/512: LPA's k = 3 and k = 1 convolutions and f products (both persons stacked).

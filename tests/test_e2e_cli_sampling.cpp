@@ -160,6 +160,16 @@ TEST(CliBench, JsonReportIsComplete) {
     if (tmo::k::best_isa() == tmo::k::Isa::avx512) {
       EXPECT_GT(j.at("peak_fma_gflops").get<double>(), 0);
     }
+    // the bf16 dot-product peak beside it exactly when the products run on VDPBF16PS
+    const bool on_dot = kernel.find("avx512bf16") != std::string::npos;
+    EXPECT_EQ(on_dot,
+              std::string(precision) == "bf16" && tmo::k::cpu_has_bf16() && !tmo::k::amx_enabled());
+    if (on_dot) {
+      EXPECT_GT(j.at("peak_bf16_dot_gflops").get<double>(), 0);
+      EXPECT_GT(j.at("fraction_of_peak_bf16_dot").get<double>(), 0);
+    } else {
+      EXPECT_EQ(j.at("peak_bf16_dot_gflops").get<double>(), 0);
+    }
   }
 }
 

@@ -51,7 +51,7 @@ fi
 if [ "${TIMOTION_SKIP_BENCH:-0}" != 1 ]; then
   echo "== microbenchmarks (short pass: rates on this machine, not pass/fail)"
   build/bin/timotion-microbench --benchmark_min_time=0.05 \
-    --benchmark_filter='peak_fma|matmul_(f32|f32_wholek|f32_kc128|bf16|onednn_f32)/840/1024/3072|matmul_(f32|bf16)/840/2048/1024|attention|layernorm|adaln|isa:2|BM_interleave/2|BM_dwconv_causal/2' \
+    --benchmark_filter='peak_fma|peak_bf16_dot|matmul_bf16_l2|matmul_(f32|f32_wholek|f32_kc128|bf16|onednn_f32)/840/1024/3072|matmul_(f32|bf16)/840/2048/1024|attention|layernorm|adaln|isa:2|BM_interleave/2|BM_dwconv_causal/2' \
     || rc=1
 fi
 echo "== test.sh finished in $(( $(date +%s) - start )) s, $([ $rc = 0 ] && echo PASSED || echo FAILED)"

@@ -90,15 +90,19 @@ void add_bench(CLI::App& app) {
     const int64_t embed_runs = s.net().embed_runs() - runs0;
     double flops = s.net().program().flops_per_run() * calls +
                    s.net().embed_program().flops_per_run() * double(embed_runs);
-    // the machine's float32 FMA peak on the same threads, measured now (0 without AVX-512)
+    // the machine's float32 FMA peak on the same threads, measured now (0 without AVX-512);
+    // for bf16 products on VDPBF16PS also that instruction's peak, their bound (not probed for
+    // AMX tiles or the emulated path: 0)
     const double peak = k::peak_fma_flops(omp_get_max_threads());
+    const std::string kernel = s.net().program().matmul_kernel();
+    const bool on_dot = precision == "bf16" && kernel.find("avx512bf16") != std::string::npos;
+    const double peak_dot = on_dot ? k::peak_bf16_dot_flops(omp_get_max_threads()) : 0.0;
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
     const long long rss = (long long)ru.ru_maxrss * 1024;
     const int nthreads = omp_get_max_threads();
     const std::string src = model.empty() ? "preset:" + preset : model;
-    // the matrix-product kernel compiled in (chosen from precision, CPU and TIMOTION_AMX)
-    const std::string kernel = s.net().program().matmul_kernel();
+    // `kernel`: the matrix-product kernel compiled in (chosen from precision, CPU and TIMOTION_AMX)
     // what the kernels hold outside the arena: the products' bf16 input copies
     const size_t kbuf =
         s.net().program().kernel_buffer_bytes() + s.net().embed_program().kernel_buffer_bytes();
@@ -137,6 +141,8 @@ void add_bench(CLI::App& app) {
       j["matmul_kernel"] = kernel;
       j["peak_fma_gflops"] = fixed(peak * 1e-9, 1);
       j["fraction_of_peak_fma"] = fixed(peak > 0 ? flops / sample_s / peak : 0.0, 3);
+      j["peak_bf16_dot_gflops"] = fixed(peak_dot * 1e-9, 1);
+      j["fraction_of_peak_bf16_dot"] = fixed(peak_dot > 0 ? flops / sample_s / peak_dot : 0.0, 3);
       std::printf("%s\n", j.dump().c_str());
     } else {
       std::printf("model            %s (%s, %s)\n", printable(src).c_str(),
@@ -147,10 +153,18 @@ void add_bench(CLI::App& app) {
                   precision.c_str(), kernel.c_str());
       std::printf("one sample       %.3f s   (%.1f GFLOP, %.1f GFLOP/s)\n", sample_s, flops * 1e-9,
                   flops / sample_s * 1e-9);
-      if (peak > 0)
+      if (peak > 0 && on_dot)  // most of the FLOPs are bf16 products: not a fraction of this
+        std::printf("peak_fma         %.1f GFLOP/s on %d threads (the f32 work's bound)\n",
+                    peak * 1e-9, nthreads);
+      else if (peak > 0)
         std::printf(
             "peak_fma         %.1f GFLOP/s on %d threads: the sample runs at %.0f %% of it\n",
             peak * 1e-9, nthreads, 100 * flops / sample_s / peak);
+      if (peak_dot > 0)
+        std::printf(
+            "peak_bf16_dot    %.1f GFLOP/s on %d threads (VDPBF16PS, the bf16 products' bound): "
+            "the sample runs at %.0f %% of it\n",
+            peak_dot * 1e-9, nthreads, 100 * flops / sample_s / peak_dot);
       std::printf("one network call %.4f s\n", call_s);
       std::printf("compile          %.3f s\n", compile_s);
       std::printf("arena            %.1f MiB (naive sum %.1f MiB)\n",
