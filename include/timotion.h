@@ -34,7 +34,8 @@
  *     at all: it runs on the calling thread alone, beside the host's own thread pool. With
  *     threads = 0 it uses OpenMP's default (OMP_NUM_THREADS, else every core): on a machine
  *     the host also keeps busy, give a count, since more threads than free cores slow every
- *     step down (README, "Threads in a host").
+ *     step down (README, "Threads in a host"). Called from inside the host's own OpenMP
+ *     parallel region, a call runs on the calling thread alone (no nested team).
  *   - Nothing passed in crashes the library: NULL pointers, bad sizes and bad files give an
  *     error code, and every C++ exception is caught at this boundary.
  *   - A context compiles for the last (batch, steps, guidance on/off) it was asked for and the
