@@ -12,76 +12,58 @@
 namespace tmo::k {
 
 namespace {
-// zmm0..15 += zmm16 * zmm17, iters times, in assembly (the compiler would spill an array of
-// 16 accumulators); 16 chains cover FMA latency (4) x 2 pipes with room to spare.
+// The probes' loop, in assembly (the compiler would spill an array of 16 accumulators): zmm16
+// and zmm17 = `bcast` of x and of y; zmm0..15 = 0; then `iters` times zmm0..15 += insn(zmm16,
+// zmm17), 16 independent chains (they cover a latency of 4 x 2 pipes with room to spare);
+// out = zmm0 + zmm1 (keeps the result alive).
+// clang-format off
+#define TMO_PEAK_STEP(insn, i) insn " %%zmm16, %%zmm17, %%zmm" #i "\n\t"
+#define TMO_PEAK_LOOP(bcast, insn, iters, x, y, out)                                          \
+  __asm__ volatile(                                                                          \
+      bcast " %[x], %%zmm16\n\t"                                                             \
+      bcast " %[y], %%zmm17\n\t"                                                             \
+      "vxorps %%xmm0, %%xmm0, %%xmm0\n\t"                                                     \
+      "vmovaps %%zmm0, %%zmm1\n\tvmovaps %%zmm0, %%zmm2\n\tvmovaps %%zmm0, %%zmm3\n\t"       \
+      "vmovaps %%zmm0, %%zmm4\n\tvmovaps %%zmm0, %%zmm5\n\tvmovaps %%zmm0, %%zmm6\n\t"       \
+      "vmovaps %%zmm0, %%zmm7\n\tvmovaps %%zmm0, %%zmm8\n\tvmovaps %%zmm0, %%zmm9\n\t"       \
+      "vmovaps %%zmm0, %%zmm10\n\tvmovaps %%zmm0, %%zmm11\n\tvmovaps %%zmm0, %%zmm12\n\t"    \
+      "vmovaps %%zmm0, %%zmm13\n\tvmovaps %%zmm0, %%zmm14\n\tvmovaps %%zmm0, %%zmm15\n\t"    \
+      "1:\n\t"                                                                               \
+      TMO_PEAK_STEP(insn, 0) TMO_PEAK_STEP(insn, 1) TMO_PEAK_STEP(insn, 2)                   \
+      TMO_PEAK_STEP(insn, 3) TMO_PEAK_STEP(insn, 4) TMO_PEAK_STEP(insn, 5)                   \
+      TMO_PEAK_STEP(insn, 6) TMO_PEAK_STEP(insn, 7) TMO_PEAK_STEP(insn, 8)                   \
+      TMO_PEAK_STEP(insn, 9) TMO_PEAK_STEP(insn, 10) TMO_PEAK_STEP(insn, 11)                 \
+      TMO_PEAK_STEP(insn, 12) TMO_PEAK_STEP(insn, 13) TMO_PEAK_STEP(insn, 14)                \
+      TMO_PEAK_STEP(insn, 15)                                                                \
+      "dec %[n]\n\t"                                                                         \
+      "jnz 1b\n\t"                                                                           \
+      "vaddps %%zmm1, %%zmm0, %%zmm0\n\t"                                                     \
+      "vmovups %%zmm0, %[out]\n\t"                                                           \
+      "vzeroupper\n\t"                                                                       \
+      : [n] "+r"(iters), [out] "=m"(out)                                                     \
+      : [x] "m"(x), [y] "m"(y)                                                               \
+      : "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7", "xmm8", "xmm9",      \
+        "xmm10", "xmm11", "xmm12", "xmm13", "xmm14", "xmm15", "xmm16", "xmm17", "cc")
+// clang-format on
+
+// FMA: 16 lanes x 2 FLOP per instruction.
 __attribute__((target("avx512f"))) float fma_loop_avx512(int64_t iters) {
   float out[16];
   const float x = 0.999999f, y = 1e-7f;
-  __asm__ volatile(
-      "vbroadcastss %[x], %%zmm16\n\t"
-      "vbroadcastss %[y], %%zmm17\n\t"
-      "vxorps %%xmm0, %%xmm0, %%xmm0\n\t"
-      "vmovaps %%zmm0, %%zmm1\n\tvmovaps %%zmm0, %%zmm2\n\tvmovaps %%zmm0, %%zmm3\n\t"
-      "vmovaps %%zmm0, %%zmm4\n\tvmovaps %%zmm0, %%zmm5\n\tvmovaps %%zmm0, %%zmm6\n\t"
-      "vmovaps %%zmm0, %%zmm7\n\tvmovaps %%zmm0, %%zmm8\n\tvmovaps %%zmm0, %%zmm9\n\t"
-      "vmovaps %%zmm0, %%zmm10\n\tvmovaps %%zmm0, %%zmm11\n\tvmovaps %%zmm0, %%zmm12\n\t"
-      "vmovaps %%zmm0, %%zmm13\n\tvmovaps %%zmm0, %%zmm14\n\tvmovaps %%zmm0, %%zmm15\n\t"
-      "1:\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm0\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm1\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm2\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm3\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm4\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm5\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm6\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm7\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm8\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm9\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm10\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm11\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm12\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm13\n\t"
-      "vfmadd231ps %%zmm16, %%zmm17, %%zmm14\n\tvfmadd231ps %%zmm16, %%zmm17, %%zmm15\n\t"
-      "dec %[n]\n\t"
-      "jnz 1b\n\t"
-      "vaddps %%zmm1, %%zmm0, %%zmm0\n\t"
-      "vmovups %%zmm0, %[out]\n\t"
-      "vzeroupper\n\t"
-      : [n] "+r"(iters), [out] "=m"(out)
-      : [x] "m"(x), [y] "m"(y)
-      : "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7", "xmm8", "xmm9", "xmm10",
-        "xmm11", "xmm12", "xmm13", "xmm14", "xmm15", "xmm16", "xmm17", "cc");
+  TMO_PEAK_LOOP("vbroadcastss", "vfmadd231ps", iters, x, y, out);
   return out[0];
 }
 
-// zmm0..15 += pairs of zmm16 . pairs of zmm17 (VDPBF16PS: 16 lanes x 2 products x 2 FLOP),
-// iters times; 16 chains, as above. x and y are bf16 pairs (1.0, 1.0) and (2^-24, 2^-24): the
-// sums stay far from overflow over any run this is given.
+// VDPBF16PS: 16 lanes x 2 products x 2 FLOP. x and y are bf16 pairs (1.0, 1.0) and (2^-24,
+// 2^-24): the sums stay far from overflow over any run this is given.
 __attribute__((target("avx512f,avx512bf16"))) float bf16_dot_loop_avx512bf16(int64_t iters) {
   float out[16];
   const uint32_t x = 0x3f803f80u, y = 0x33803380u;
-  __asm__ volatile(
-      "vpbroadcastd %[x], %%zmm16\n\t"
-      "vpbroadcastd %[y], %%zmm17\n\t"
-      "vxorps %%xmm0, %%xmm0, %%xmm0\n\t"
-      "vmovaps %%zmm0, %%zmm1\n\tvmovaps %%zmm0, %%zmm2\n\tvmovaps %%zmm0, %%zmm3\n\t"
-      "vmovaps %%zmm0, %%zmm4\n\tvmovaps %%zmm0, %%zmm5\n\tvmovaps %%zmm0, %%zmm6\n\t"
-      "vmovaps %%zmm0, %%zmm7\n\tvmovaps %%zmm0, %%zmm8\n\tvmovaps %%zmm0, %%zmm9\n\t"
-      "vmovaps %%zmm0, %%zmm10\n\tvmovaps %%zmm0, %%zmm11\n\tvmovaps %%zmm0, %%zmm12\n\t"
-      "vmovaps %%zmm0, %%zmm13\n\tvmovaps %%zmm0, %%zmm14\n\tvmovaps %%zmm0, %%zmm15\n\t"
-      "1:\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm0\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm1\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm2\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm3\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm4\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm5\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm6\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm7\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm8\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm9\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm10\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm11\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm12\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm13\n\t"
-      "vdpbf16ps %%zmm16, %%zmm17, %%zmm14\n\tvdpbf16ps %%zmm16, %%zmm17, %%zmm15\n\t"
-      "dec %[n]\n\t"
-      "jnz 1b\n\t"
-      "vaddps %%zmm1, %%zmm0, %%zmm0\n\t"
-      "vmovups %%zmm0, %[out]\n\t"
-      "vzeroupper\n\t"
-      : [n] "+r"(iters), [out] "=m"(out)
-      : [x] "m"(x), [y] "m"(y)
-      : "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7", "xmm8", "xmm9", "xmm10",
-        "xmm11", "xmm12", "xmm13", "xmm14", "xmm15", "xmm16", "xmm17", "cc");
+  TMO_PEAK_LOOP("vpbroadcastd", "vdpbf16ps", iters, x, y, out);
   return out[0];
 }
+#undef TMO_PEAK_LOOP
+#undef TMO_PEAK_STEP
 
 // The best of 5 runs of `loop` (iters per thread, flops_per_iter each) on `threads` threads.
 template <class Loop>
