@@ -97,11 +97,7 @@ void matmul_bf16_l2(benchmark::State& st) {
     W[size_t(t)] += 1.f;  // a pack of its own
     mms.push_back(std::make_unique<k::Matmul>(d, W.data(), b.data()));
     Ys.emplace_back(size_t(M * N));
-    int64_t ld = 0;
-    if (uint16_t* xb = mms.back()->bf16_input(&ld))
-      for (int64_t m = 0; m < M; ++m)
-        for (int64_t c = 0; c < ld; ++c)
-          xb[m * ld + c] = c < K ? k::f32_to_bf16(X[size_t(m * K + c)]) : 0;
+    mms.back()->run(X.data(), Ys.back().data(), M);  // leaves bf16(X) in its bf16 input
   }
   st.SetLabel(mms[0]->impl_name());
   const bool bf16_in = mms[0]->bf16_input(nullptr) != nullptr;
